@@ -1,0 +1,262 @@
+"""`Plant`: a batch of N copies of one scenario's plant, stepping the compiled core together.
+
+The single environment is a `Plant` with N = 1, the vector environment one with N = num_envs:
+the dynamics exist once, in `delay_env.core`. `simulate` runs a whole episode and returns a
+`Trajectory` that can evaluate x, x' and the residual Delta anywhere along it (identifiability
+analysis and tests use it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import core
+from .scenario_types import Scenario
+from .signals import InputSignal, realise_input
+
+__all__ = ["Plant", "Trajectory", "simulate", "input_capacity", "METHODS"]
+
+#: integration methods: name -> core code
+METHODS = {"rk4": 0, "euler": 1}
+
+#: observation-noise rows drawn at a time per sub-env
+NOISE_BLOCK = 1024
+
+
+def input_capacity(scenario: Scenario) -> tuple[int, int]:
+    """(sines, jumps) per channel that any realisation of the scenario's input fits in."""
+    spec = scenario.input
+    if spec.kind == "multisine":
+        return max((len(r) for r in spec.sine_amplitude), default=0), 0
+    if spec.kind == "smooth_random":
+        return int(spec.components), 0
+    if spec.kind == "step":
+        return 0, 1
+    if spec.kind == "piecewise_constant":
+        span = scenario.duration + scenario.h_max
+        return 0, int(math.ceil(span / (0.5 * spec.hold))) + 2
+    return 0, 0
+
+
+class Plant:
+    """N sub-envs of one scenario, stepped by one compiled call.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    num_envs : int
+        N, the batch size.
+    method : {"rk4", "euler"}
+        Classical RK4 on the dense history (default), or explicit Euler (the paper's choice).
+    divergence_bound : float
+        A sub-env whose |x| exceeds this (or is not finite) is reported diverged.
+    history : int, optional
+        Ring length in grid points (default: enough for h_max).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        num_envs: int = 1,
+        *,
+        method: str = "rk4",
+        divergence_bound: float = core.DIVERGENCE_BOUND,
+        history: int | None = None,
+    ):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+        if not (divergence_bound > 0):
+            raise ValueError(f"divergence_bound must be > 0, got {divergence_bound!r}")
+        self.scenario = scenario
+        self.num_envs = N = int(num_envs)
+        self.method = method
+        self._method_code = METHODS[method]
+        n, p, U = scenario.states, scenario.inputs, scenario.action_size
+        self.sines, self.jumps = input_capacity(scenario)
+        self.pi, self.pf = core.pack_plant(
+            scenario, sines=self.sines, jumps=self.jumps,
+            divergence_bound=divergence_bound, history=history,
+        )
+        self.history_length = int(self.pi[self.pi[core.IS_DIMS] + core.D_M])
+        self.hist = np.zeros((N, self.history_length, 5, n))
+        self.kstep = np.zeros(N, dtype=np.int64)
+        self.signal_width = p * (1 + 3 * self.sines + 2 * self.jumps)
+        self.sigs = np.zeros((N, max(self.signal_width, 1)))
+        self.signals: list[InputSignal | None] = [None] * N
+        self.noise_std = scenario.measurement.noise_std
+        block = NOISE_BLOCK if self.noise_std > 0 else 1
+        self.noise = np.zeros((N, block, 2 * n))
+        self.work = np.zeros((N, core.work_size(scenario) + 2 * p + len(scenario.terms) * n + 2 * n + 8))
+        self.layout = core.OutputLayout(n, p, U)
+        self.n_steps = scenario.n_steps
+        self._all = np.ones(N, dtype=bool)
+
+    # -- episode control -----------------------------------------------------------------
+    def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
+        """Start new episodes in the sub-envs of `mask` (all by default), drawing each one's
+        input and noise from ``rngs[i]`` (a numpy Generator). Returns the output rows (N, width)."""
+        mask = self._all if mask is None else np.asarray(mask, dtype=bool)
+        sc = self.scenario
+        for i in np.flatnonzero(mask):
+            signal = realise_input(
+                sc.input, sc.inputs, rngs[i], t_start=-sc.h_max, t_end=sc.duration, dt=sc.dt
+            )
+            self.signals[i] = signal
+            if self.signal_width:
+                self.sigs[i, : self.signal_width] = signal.pack(self.sines, self.jumps)
+            if self.noise_std > 0:
+                self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
+        return core.reset_envs(mask, self.hist, self.kstep, self.sigs, self.pi, self.pf,
+                               self.noise, self.work)
+
+    def step(self, theta: np.ndarray, rngs=None, mask: np.ndarray | None = None) -> np.ndarray:
+        """Advance the sub-envs of `mask` by dt holding the estimates theta (N, U).
+
+        The core validates theta (finite, within bounds) before changing anything; the output's
+        code column says which sub-env and column failed."""
+        mask = self._all if mask is None else mask
+        if self.noise_std > 0:
+            block = self.noise.shape[1]
+            due = np.flatnonzero(((self.kstep + 1) % block == 0) & mask)
+            for i in due:
+                self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
+        return core.step_envs(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
+                              self.noise, self._method_code, self.work)
+
+    # -- state ---------------------------------------------------------------------------
+    def state(self, i: int = 0) -> np.ndarray:
+        """The true (noise-free) x of sub-env i now, shape (n,)."""
+        k = self.kstep[i]
+        return self.hist[i, k % self.history_length, core.H_X].copy()
+
+    def time(self, i: int = 0) -> float:
+        return float(self.kstep[i] * self.scenario.dt)
+
+
+@dataclass(eq=False)
+class Trajectory:
+    """A simulated episode on the dt grid (true, noise-free values).
+
+    Attributes
+    ----------
+    t : ndarray, shape (S+1,)
+    x, xdot : ndarray, shape (S+1, n)
+        xdot is the right derivative x'(t+).
+    u, udot : ndarray, shape (S+1, p)
+    w : ndarray, shape (S+1, n)
+        The forcing W(t).
+    truth : ndarray, shape (S+1, U)
+    """
+
+    scenario: Scenario
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    u: np.ndarray
+    udot: np.ndarray
+    w: np.ndarray
+    truth: np.ndarray
+    plant: Plant
+
+    @property
+    def signal(self) -> InputSignal:
+        return self.plant.signals[0]
+
+    def at(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """x(s) and x'(s) at any times s <= t_end (initial function for s < 0); shapes (len, n)."""
+        ss = np.atleast_1d(np.asarray(s, dtype=np.float64))
+        n = self.scenario.states
+        xs, dxs = np.empty((ss.size, n)), np.empty((ss.size, n))
+        last = int(self.plant.kstep[0])
+        for a, v in enumerate(ss):
+            core.history_value(self.plant.hist, 0, last, v, v + 1.0, self.plant.pi,
+                               self.plant.pf, xs[a], dxs[a])
+        return xs, dxs
+
+    def rhs(self, theta=None, steps=None) -> tuple[np.ndarray, np.ndarray]:
+        """f(t_k, theta) and d f / d theta at grid steps k (all by default).
+
+        Returns arrays of shape (len(steps), n) and (len(steps), n, U); theta (U,) defaults to
+        the truth at t = 0."""
+        sc = self.scenario
+        U = sc.action_size
+        theta = self.truth[0] if theta is None else np.asarray(theta, dtype=np.float64)
+        if theta.shape != (U,):
+            raise ValueError(f"theta must have shape ({U},), got {theta.shape}")
+        ks = np.arange(self.t.size, dtype=np.int64) if steps is None else np.asarray(steps, np.int64)
+        f = np.zeros((ks.size, sc.states))
+        jac = np.zeros((ks.size, sc.states, U))
+        core.eval_at_times(ks, self.plant.hist, self.plant.sigs[0], self.plant.pi,
+                           self.plant.pf, theta, int(self.plant.kstep[0]), f, jac,
+                           self.plant.work[0])
+        return f, jac
+
+    def residual(self, theta=None, steps=None) -> np.ndarray:
+        """Delta(t_k, theta) = x'(t_k) - f(t_k, theta) (32), shape (len(steps), n)."""
+        ks = np.arange(self.t.size) if steps is None else np.asarray(steps, np.int64)
+        f, _ = self.rhs(theta, ks)
+        return self.xdot[ks] - f
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    seed: int | None = 0,
+    method: str = "rk4",
+    duration: float | None = None,
+) -> Trajectory:
+    """Simulate one episode of `scenario` (true values, no noise) and keep all of it.
+
+    Parameters
+    ----------
+    seed : int, optional
+        Seeds the random input exactly as ``env.reset(seed=seed)`` would.
+    method : {"rk4", "euler"}
+    duration : float, optional
+        Defaults to the scenario's.
+    """
+    import dataclasses
+
+    from gymnasium.utils import seeding
+
+    if duration is not None:
+        scenario = dataclasses.replace(scenario, duration=float(duration))
+    steps = scenario.n_steps
+    plant = Plant(scenario, 1, method=method, history=steps + core.history_length(scenario) + 4)
+    rng, _ = seeding.np_random(seed)
+    draw_guesses(scenario, rng)  # same draw order as the environment
+    lay = plant.layout
+    rows = np.empty((steps + 1, lay.width))
+    rows[0] = plant.reset([rng])[0]
+    theta = np.asarray([[(u.low + u.high) / 2 for u in scenario.unknowns for _ in range(u.size)]])
+    theta = theta.reshape(1, scenario.action_size)
+    for k in range(steps):
+        rows[k + 1] = plant.step(theta, [rng])[0]
+    M = plant.history_length
+    idx = np.arange(steps + 1) % M
+    x = plant.hist[0, idx, core.H_X].copy()
+    xdot = plant.hist[0, idx, core.H_XDR].copy()
+    return Trajectory(
+        scenario, rows[:, lay.t][:, 0].copy(), x, xdot, rows[:, lay.u].copy(),
+        rows[:, lay.udot].copy(), rows[:, lay.w].copy(), rows[:, lay.truth].copy(), plant,
+    )
+
+
+def draw_guesses(scenario: Scenario, rng: np.random.Generator, override=None) -> np.ndarray:
+    """Initial guesses in action order: given ones, `override` (name -> value), or uniform in
+    [min, max] from `rng` (drawn first, before the input, so the order is fixed)."""
+    override = dict(override or {})
+    out = []
+    for u in scenario.unknowns:
+        names = u.action_names
+        for name in names:
+            value = u.guess if u.guess is not None else float(rng.uniform(u.low, u.high))
+            if name in override:
+                value = override[name]
+            elif u.name in override:
+                value = override[u.name]
+            out.append(float(value))
+    return np.asarray(out, dtype=np.float64)

@@ -1,0 +1,173 @@
+"""The native batched environment: N sub-envs of one scenario stepped by one compiled call."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import core
+from .env import (
+    action_error,
+    action_space_for,
+    make_model,
+    observation_space_for,
+    parse_reset_options,
+    resolve_scenario,
+)
+from .plant import Plant, draw_guesses
+
+__all__ = ["DelayIdVectorEnv"]
+
+
+class DelayIdVectorEnv(VectorEnv):
+    """N copies of `DelayIdEnv` as one native `gymnasium.vector.VectorEnv`.
+
+    Same spaces (batched on axis 0), rewards, termination and truncation as `DelayIdEnv`;
+    the dynamics are the same compiled core, looped over the batch. Autoreset is
+    ``AutoresetMode.NEXT_STEP``: the step after a sub-env ends resets it (its action is
+    ignored) and returns its first observation, with its new model in ``infos["model"]``.
+
+    Seeding: ``reset(seed=s)`` seeds sub-env i with s + i (a list seeds each one), so sub-env i
+    behaves exactly as ``DelayIdEnv.reset(seed=s + i)``.
+
+    Infos: ``truth`` (N, U), ``residual`` (N, n), ``error`` (N, U) at every step; ``diverged``
+    (N,) bool with its mask ``_diverged``; ``model`` (N,) object array with mask ``_model`` at
+    reset and autoreset.
+
+    Parameters
+    ----------
+    num_envs : int
+    scenario, method, divergence_bound : as `DelayIdEnv`
+    render_mode : None
+        Rendering is per single env; a vector env renders nothing.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario=None,
+        *,
+        method: str = "rk4",
+        divergence_bound: float = core.DIVERGENCE_BOUND,
+        render_mode: str | None = None,
+    ):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("DelayIdVectorEnv does not render; use DelayIdEnv(render_mode=...)")
+        self.scenario = sc = resolve_scenario(scenario)
+        self.num_envs = int(num_envs)
+        self.method = method
+        self.render_mode = None
+        self._plant = Plant(sc, self.num_envs, method=method, divergence_bound=divergence_bound)
+        self._lay = lay = self._plant.layout
+        self.single_observation_space = observation_space_for(sc)
+        self.single_action_space = action_space_for(sc)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.unknowns = sc.unknown_names
+        keys = [("t", lay.t), ("x", lay.x)]
+        if sc.measurement.xdot:
+            keys.append(("xdot", lay.xdot))
+        if sc.inputs > 0:
+            keys += [("u", lay.u), ("udot", lay.udot)]
+        if sc.forcing is not None:
+            keys.append(("w", lay.w))
+        self._obs_keys = tuple(keys)
+        self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
+        self._needs_reset = np.ones(self.num_envs, dtype=bool)
+        self._guess: dict = {}
+        self.models: list[dict | None] = [None] * self.num_envs
+
+    def log_metadata(self) -> dict[str, Any]:
+        sc = self.scenario
+        return {
+            "scenario": sc.name,
+            "scenario_origin": sc.origin,
+            "scenario_source": sc.source,
+            "description": sc.description,
+            "unknowns": list(sc.unknown_names),
+            "dt": sc.dt,
+            "duration": sc.duration,
+            "method": self.method,
+            "num_envs": self.num_envs,
+        }
+
+    def _observation(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        return {key: rows[:, sl] for key, sl in self._obs_keys}
+
+    def _reset_rows(self, mask: np.ndarray, rows: np.ndarray, infos: dict) -> None:
+        """Reset the sub-envs of mask into rows; their models go into infos."""
+        guesses = {i: draw_guesses(self.scenario, self._rngs[i], self._guess) for i in np.flatnonzero(mask)}
+        new = self._plant.reset(self._rngs, mask)
+        rows[mask] = new[mask]
+        models = np.full(self.num_envs, None, dtype=object)
+        for i, guess in guesses.items():
+            obs = {key: rows[i, sl] for key, sl in self._obs_keys}
+            self.models[i] = models[i] = make_model(self.scenario, self._plant, i, guess, obs)
+        infos["model"] = models
+        infos["_model"] = mask.copy()
+        self._needs_reset[mask] = False
+
+    def reset(self, *, seed=None, options: dict | None = None):
+        opts = parse_reset_options(options, self.scenario)
+        mask = opts.get("reset_mask")
+        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},)")
+        if seed is not None:
+            seeds = (
+                [int(seed) + i for i in range(self.num_envs)]
+                if isinstance(seed, (int, np.integer))
+                else list(seed)
+            )
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or a list of {self.num_envs} ints")
+            for i in np.flatnonzero(mask):
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        self._guess = opts.get("guess", {})
+        rows = np.full((self.num_envs, self._lay.width), np.nan)
+        infos: dict = {}
+        self._reset_rows(mask, rows, infos)
+        return self._observation(rows), infos
+
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=np.float64)
+        shape = (self.num_envs, self.scenario.action_size)
+        if actions.shape != shape:
+            raise ValueError(f"actions must have shape {shape} (unknowns {self.unknowns}), "
+                             f"got {actions.shape}")
+        lay = self._lay
+        to_reset = self._needs_reset
+        stepping = ~to_reset
+        rows = self._plant.step(actions, self._rngs, stepping)
+        bad = np.flatnonzero(rows[:, lay.code] != 0.0)
+        if bad.size:
+            i = int(bad[0])
+            col = int(rows[i, lay.code_col])
+            err = action_error(self.scenario, rows[i, lay.code], col, float(actions[i, col]))
+            raise ValueError(f"sub-env {i}: {err}")
+        infos: dict = {}
+        if to_reset.any():
+            self._reset_rows(to_reset.copy(), rows, infos)
+        diverged = rows[:, lay.diverged] != 0.0
+        terminations = diverged & stepping
+        truncations = (self._plant.kstep >= self._plant.n_steps) & stepping
+        infos["truth"] = rows[:, lay.truth]
+        infos["residual"] = rows[:, lay.residual]
+        infos["error"] = rows[:, lay.error]
+        if terminations.any():
+            infos["diverged"] = terminations.copy()
+            infos["_diverged"] = terminations.copy()
+        self._needs_reset = terminations | truncations
+        rewards = np.where(stepping, rows[:, lay.reward], 0.0)
+        return self._observation(rows), rewards, terminations, truncations, infos
+
+    def close_extras(self, **kwargs):
+        self._plant = None
