@@ -1,0 +1,74 @@
+"""Columns of an episode as the file formats store them: flattened float64 values per series.
+
+Both readers (``rerun_adapter.read_rrd_columns`` and ``mcap_format.read_mcap_columns``) return a
+:class:`RawColumns`; :func:`logging_tools.read_episode` then restores each series' shape and
+dtype from the metadata.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class RawColumns:
+    """Columns read back from a log file, before shapes and dtypes are restored.
+
+    Attributes
+    ----------
+    steps : numpy.ndarray of int64, shape (steps,)
+        Step indices, strictly increasing.
+    time : numpy.ndarray, shape (steps,)
+        Simulation time in seconds.
+    values : dict of str to numpy.ndarray of shape (steps, width)
+        Flattened float64 values per series.
+    meta : dict
+        Episode metadata.
+    complete : bool
+        Whether the file was finished by its writer.
+    """
+
+    steps: np.ndarray
+    time: np.ndarray
+    values: dict[str, np.ndarray]
+    meta: dict[str, Any] = field(default_factory=dict)
+    complete: bool = True
+
+
+def align_series(
+    per_series: Mapping[str, tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Keep the steps that every series has, sorted, each once.
+
+    A killed writer may have sent some series of its last block and not others; only the steps
+    present everywhere are kept.
+
+    Parameters
+    ----------
+    per_series : mapping of str to (steps of shape (m,), values of shape (m, width))
+
+    Returns
+    -------
+    steps : numpy.ndarray of int64, shape (steps,)
+    values : dict of str to numpy.ndarray of shape (steps, width)
+    """
+    common: np.ndarray | None = None
+    unique: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, (steps, values) in per_series.items():
+        steps_unique, first = np.unique(steps, return_index=True)
+        unique[name] = (steps_unique, values[first])
+        common = steps_unique if common is None else np.intersect1d(common, steps_unique, assume_unique=True)
+    if common is None:
+        return np.zeros(0, np.int64), {}
+    aligned = {name: values[np.searchsorted(steps_unique, common)] for name, (steps_unique, values) in unique.items()}
+    return common.astype(np.int64), aligned
+
+
+def seconds_to_nanoseconds(seconds: np.ndarray) -> np.ndarray:
+    """Simulation seconds, shape (k,), to int64 nanoseconds (NaN and negatives become 0)."""
+    nanoseconds = np.rint(np.nan_to_num(seconds, nan=0.0, posinf=0.0, neginf=0.0) * 1e9)
+    return np.clip(nanoseconds, 0, 2**62).astype(np.int64)

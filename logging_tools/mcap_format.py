@@ -1,0 +1,626 @@
+"""Episode logs as MCAP: one protobuf channel per series, chunked, zstd-compressed, indexed.
+
+Encoding
+--------
+Every series is one channel (topic ``/obs/x``, ``/action``, ``/info/truth``, ...) with message
+encoding ``protobuf`` and one shared schema, ``delay_id.Series``::
+
+    syntax = "proto3";
+    package delay_id;
+    message Series {
+      double t = 1;              // simulation time, seconds
+      fixed64 step = 2;          // number of step() calls so far (1 for the first step)
+      repeated double values = 3; // the series' values at this step, flattened (C order)
+    }
+
+Protobuf was chosen because both consumers decode it into values: Foxglove plots
+``/info/truth.values[0]``, and ``rerun mcap convert`` turns each message into a struct column
+``delay_id.Series:message`` with fields ``t``, ``step`` and ``values`` (a JSON channel would come
+out of the converter as raw bytes). A message's log time is its simulation time in nanoseconds,
+its ``sequence`` the step index.
+
+Every field has a fixed width (``fixed64``, not a varint, for ``step``), so all messages of a
+channel have the same length and a block of steps is encoded with numpy in one go: one
+structured array row per step holding every channel's complete MCAP message record. The writer
+emits the records itself (the ``mcap`` package's ``Writer`` costs microseconds per message) and
+uses ``mcap.records`` for everything else. Per episode: a ``delay_id.episode`` metadata record
+(every value JSON-encoded), the scenario file as an attachment, and at the end a
+``delay_id.episode_end`` metadata record; a summary with schemas, channels, statistics and
+chunk, attachment and metadata indexes.
+
+The reader parses records itself so that it also reads what a killed writer left: every chunk
+that was written whole.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import zstandard
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+from .columns import RawColumns, align_series, seconds_to_nanoseconds
+from .series import TIME_SERIES, SeriesSpec
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+SCHEMA_NAME = "delay_id.Series"
+EPISODE_METADATA = "delay_id.episode"
+EPISODE_END_METADATA = "delay_id.episode_end"
+LIBRARY = "delay-id logging_tools"
+_COMPRESSION = "zstd"
+
+# Protobuf field keys: (field number << 3) | wire type; 1 = 64-bit, 2 = length-delimited.
+_KEY_T = (1 << 3) | 1
+_KEY_STEP = (2 << 3) | 1
+_KEY_VALUES = (3 << 3) | 2
+_MESSAGE_FIXED_LENGTH = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+_RECORD_HEADER = struct.Struct("<BQ")
+_CHUNK_HEADER = struct.Struct("<QQQI")  # start time, end time, uncompressed size, crc
+
+
+def series_file_descriptor_set() -> bytes:
+    """The ``delay_id.Series`` schema as a serialised ``FileDescriptorSet`` (MCAP schema data)."""
+    descriptor_set = descriptor_pb2.FileDescriptorSet()
+    file = descriptor_set.file.add()
+    file.name = "delay_id/series.proto"
+    file.package = "delay_id"
+    file.syntax = "proto3"
+    message = file.message_type.add()
+    message.name = "Series"
+    field_type = descriptor_pb2.FieldDescriptorProto
+    for number, (name, kind, label) in enumerate(
+        (
+            ("t", field_type.TYPE_DOUBLE, field_type.LABEL_OPTIONAL),
+            ("step", field_type.TYPE_FIXED64, field_type.LABEL_OPTIONAL),
+            ("values", field_type.TYPE_DOUBLE, field_type.LABEL_REPEATED),
+        ),
+        start=1,
+    ):
+        field = message.field.add()
+        field.name, field.number, field.type, field.label = name, number, kind, label
+    return descriptor_set.SerializeToString()
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+def _record(record: Any) -> bytes:
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()
+
+
+def _metadata_values(values: Mapping[str, Any]) -> dict[str, str]:
+    return {str(key): json.dumps(value, sort_keys=True) for key, value in values.items()}
+
+
+def meta_from_metadata_records(records: Mapping[str, Mapping[str, str]]) -> dict[str, Any]:
+    """Episode metadata from the ``delay_id.episode`` and ``delay_id.episode_end`` records.
+
+    Parameters
+    ----------
+    records : mapping of record name to its key/value strings (values JSON-encoded)
+    """
+
+    def decode(values: Mapping[str, str]) -> dict[str, Any]:
+        decoded = {}
+        for key, text in values.items():
+            try:
+                decoded[key] = json.loads(text)
+            except ValueError:
+                decoded[key] = text
+        return decoded
+
+    meta = decode(records.get(EPISODE_METADATA, {}))
+    if EPISODE_END_METADATA in records:
+        meta["end"] = decode(records[EPISODE_END_METADATA])
+    return meta
+
+
+def _row_dtype(channels: Sequence[tuple[int, int]]) -> tuple[np.dtype, list[int]]:
+    """Structured dtype of one step: every channel's whole MCAP message record, back to back.
+
+    Parameters
+    ----------
+    channels : sequence of (channel id, width)
+
+    Returns
+    -------
+    dtype : numpy.dtype
+        Packed (unaligned) dtype with fields ``c{i}_<part>``.
+    offsets : list of int
+        Byte offset of each channel's record inside a row.
+    """
+    fields: list[tuple[str, Any]] = []
+    offsets = []
+    position = 0
+    for index, (_, width) in enumerate(channels):
+        prefix = f"c{index}_"
+        length_bytes = _varint(8 * width)
+        part: list[tuple[str, Any]] = [
+            (prefix + "opcode", "u1"),
+            (prefix + "length", "<u8"),
+            (prefix + "channel", "<u2"),
+            (prefix + "sequence", "<u4"),
+            (prefix + "log_time", "<u8"),
+            (prefix + "publish_time", "<u8"),
+            (prefix + "key_t", "u1"),
+            (prefix + "t", "<f8"),
+            (prefix + "key_step", "u1"),
+            (prefix + "step", "<u8"),
+        ]
+        if width:
+            part += [
+                (prefix + "key_values", "u1"),
+                (prefix + "values_length", "u1", (len(length_bytes),)),
+                (prefix + "values", "<f8", (width,)),
+            ]
+        offsets.append(position)
+        position += np.dtype(part).itemsize
+        fields += part
+    return np.dtype(fields), offsets
+
+
+class McapEpisodeWriter:
+    """Streams one episode into one MCAP file, one chunk per block of steps.
+
+    Parameters
+    ----------
+    stream : binary file object
+        Open for writing at position 0 (the caller created the file exclusively).
+    path : pathlib.Path
+        The file's path, for error messages.
+    capacity : int
+        Most steps in one block (the logger's ``flush_every``).
+    compression_level : int
+        zstd level; 1 compresses these regular records nearly as well as 3, at half the cost.
+    """
+
+    def __init__(self, stream: IO[bytes], path: Path, *, capacity: int, compression_level: int = 1) -> None:
+        self.path = Path(path)
+        self._stream = stream
+        self._capacity = int(capacity)
+        self._compressor = zstandard.ZstdCompressor(level=compression_level)
+        self._offset = 0
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._message_count = 0
+        self._channel_message_counts: dict[int, int] = {}
+        self._start_time: int | None = None
+        self._end_time = 0
+        self._rows: np.ndarray | None = None
+        self._names: list[str] = []
+        self._closed = False
+        self._write(MCAP_MAGIC + _record(Header(profile="", library=LIBRARY)))
+        self._stream.flush()
+
+    def _write(self, data: bytes | memoryview) -> None:
+        self._stream.write(data)
+        self._offset += len(data)
+
+    def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
+        """Register the schema and one channel per series; write the metadata and attachment."""
+        schema = Schema(id=1, name=SCHEMA_NAME, encoding="protobuf", data=series_file_descriptor_set())
+        self._schemas.append(schema)
+        data = bytearray(_record(schema))
+        widths = []
+        for spec in layout:
+            if spec.name == TIME_SERIES:
+                continue
+            channel = Channel(
+                id=len(self._channels) + 1,
+                topic="/" + spec.name,
+                message_encoding="protobuf",
+                schema_id=schema.id,
+                metadata={"shape": json.dumps(list(spec.shape)), "dtype": spec.dtype, "labels": json.dumps(list(spec.labels))},
+            )
+            self._channels.append(channel)
+            self._channel_message_counts[channel.id] = 0
+            self._names.append(spec.name)
+            widths.append((channel.id, spec.width))
+            data += _record(channel)
+        self._write(bytes(data))
+        self._prepare_rows(widths)
+        self.write_metadata(EPISODE_METADATA, meta)
+        source = meta.get("scenario_source")
+        if source:
+            name = f"{meta.get('scenario') or 'scenario'}.toml"
+            self._write_attachment(name, "application/toml", str(source).encode())
+        self._stream.flush()
+
+    def _prepare_rows(self, channels: Sequence[tuple[int, int]]) -> None:
+        dtype, self._record_offsets = _row_dtype(channels)
+        rows = np.zeros(self._capacity, dtype)
+        for index, (channel_id, width) in enumerate(channels):
+            prefix = f"c{index}_"
+            rows[prefix + "opcode"] = int(Opcode.MESSAGE)
+            rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
+            rows[prefix + "channel"] = channel_id
+            rows[prefix + "key_t"] = _KEY_T
+            rows[prefix + "key_step"] = _KEY_STEP
+            if width:
+                rows[prefix + "key_values"] = _KEY_VALUES
+                rows[prefix + "values_length"] = np.frombuffer(_varint(8 * width), np.uint8)
+        self._rows = rows
+        self._widths = [width for _, width in channels]
+
+    def write_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """Write a metadata record (every value JSON-encoded) and index it."""
+        data = _record(Metadata(name=name, metadata=_metadata_values(values)))
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(data), name=name))
+        self._write(data)
+        self._stream.flush()
+
+    def _write_attachment(self, name: str, media_type: str, payload: bytes) -> None:
+        attachment = Attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=payload)
+        data = _record(attachment)
+        self._attachment_indexes.append(
+            AttachmentIndex(
+                offset=self._offset,
+                length=len(data),
+                create_time=0,
+                log_time=0,
+                data_size=len(payload),
+                name=name,
+                media_type=media_type,
+            )
+        )
+        self._write(data)
+
+    def write_block(
+        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
+    ) -> None:
+        """Write ``k`` steps of every series as one compressed chunk and its message indexes.
+
+        Parameters
+        ----------
+        time : numpy.ndarray, shape (k,)
+            Simulation time in seconds (log time = round(time * 1e9) ns, clipped at 0).
+        steps : numpy.ndarray of int64, shape (k,)
+            Step indices.
+        columns : sequence of (str, numpy.ndarray of shape (k, width))
+            Series values, in the order of the layout given to :meth:`begin`.
+        """
+        count = len(time)
+        if count == 0 or self._rows is None:
+            return
+        log_time = seconds_to_nanoseconds(time).astype(np.uint64)
+        sequence = (steps & 0xFFFFFFFF).astype(np.uint32)
+        rows = self._rows[:count]
+        for index, (_, values) in enumerate(columns):
+            prefix = f"c{index}_"
+            rows[prefix + "sequence"] = sequence
+            rows[prefix + "log_time"] = log_time
+            rows[prefix + "publish_time"] = log_time
+            rows[prefix + "t"] = time
+            rows[prefix + "step"] = steps
+            if self._widths[index]:
+                rows[prefix + "values"] = values
+        records = memoryview(rows).cast("B")
+        compressed = self._compressor.compress(records)
+        start_time, end_time = int(log_time.min()), int(log_time.max())
+        chunk_start = self._offset
+        chunk_body_length = _CHUNK_HEADER.size + 4 + len(_COMPRESSION) + 8 + len(compressed)
+        header = (
+            _RECORD_HEADER.pack(Opcode.CHUNK, chunk_body_length)
+            + _CHUNK_HEADER.pack(start_time, end_time, len(records), zlib.crc32(records))
+            + struct.pack("<I", len(_COMPRESSION))
+            + _COMPRESSION.encode()
+            + struct.pack("<Q", len(compressed))
+        )
+        self._write(header)
+        self._write(compressed)
+        index_start = self._offset
+        row_length = rows.dtype.itemsize
+        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(row_length)
+        index_offsets = {}
+        index_data = bytearray()
+        for index, channel in enumerate(self._channels):
+            pairs = np.empty((count, 2), "<u8")
+            pairs[:, 0] = log_time
+            pairs[:, 1] = row_offsets + np.uint64(self._record_offsets[index])
+            index_offsets[channel.id] = index_start + len(index_data)
+            index_data += _RECORD_HEADER.pack(Opcode.MESSAGE_INDEX, 2 + 4 + pairs.nbytes)
+            index_data += struct.pack("<HI", channel.id, pairs.nbytes)
+            index_data += pairs.tobytes()
+            self._channel_message_counts[channel.id] += count
+        self._write(bytes(index_data))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start_time,
+                message_end_time=end_time,
+                chunk_start_offset=chunk_start,
+                chunk_length=index_start - chunk_start,
+                message_index_offsets=index_offsets,
+                message_index_length=len(index_data),
+                compression=_COMPRESSION,
+                compressed_size=len(compressed),
+                uncompressed_size=len(records),
+            )
+        )
+        self._message_count += count * len(self._channels)
+        self._start_time = start_time if self._start_time is None else min(self._start_time, start_time)
+        self._end_time = max(self._end_time, end_time)
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """Write the data end, the summary and the footer; close the file. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._write(_record(DataEnd(data_section_crc=0)))
+        summary_start = self._offset
+        groups: list[tuple[Opcode, bytes]] = [
+            (Opcode.SCHEMA, b"".join(_record(schema) for schema in self._schemas)),
+            (Opcode.CHANNEL, b"".join(_record(channel) for channel in self._channels)),
+            (
+                Opcode.STATISTICS,
+                _record(
+                    Statistics(
+                        message_count=self._message_count,
+                        schema_count=len(self._schemas),
+                        channel_count=len(self._channels),
+                        attachment_count=len(self._attachment_indexes),
+                        metadata_count=len(self._metadata_indexes),
+                        chunk_count=len(self._chunk_indexes),
+                        message_start_time=self._start_time or 0,
+                        message_end_time=self._end_time,
+                        channel_message_counts=dict(self._channel_message_counts),
+                    )
+                ),
+            ),
+            (Opcode.CHUNK_INDEX, b"".join(_record(index) for index in self._chunk_indexes)),
+            (Opcode.ATTACHMENT_INDEX, b"".join(_record(index) for index in self._attachment_indexes)),
+            (Opcode.METADATA_INDEX, b"".join(_record(index) for index in self._metadata_indexes)),
+        ]
+        summary = bytearray()
+        offsets = []
+        for opcode, data in groups:
+            if data:
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary), group_length=len(data)))
+                summary += data
+        summary_offset_start = summary_start + len(summary)
+        for offset in offsets:
+            summary += _record(offset)
+        crc = zlib.crc32(bytes(summary))
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), crc)
+        self._write(bytes(summary))
+        self._write(_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc)))
+        self._write(MCAP_MAGIC)
+        self._stream.flush()
+        self._stream.close()
+
+
+@dataclass
+class _ChannelMessages:
+    topic: str
+    schema_id: int
+    payloads: list[bytes]
+    steps: list[int]
+
+
+def read_mcap_columns(path: Path) -> RawColumns:
+    """Read an episode MCAP file, finished or not.
+
+    Returns
+    -------
+    RawColumns
+        Steps, time, values per series and metadata; ``complete`` is False for a file whose
+        writer never wrote the footer (every whole chunk is still read).
+
+    Raises
+    ------
+    ValueError
+        When the file is not MCAP or a record is malformed.
+    """
+    data = memoryview(Path(path).read_bytes())
+    if bytes(data[: len(MCAP_MAGIC)]) != MCAP_MAGIC:
+        raise ValueError("not an MCAP file (bad magic)")
+    schemas: dict[int, tuple[str, str, bytes]] = {}
+    channels: dict[int, _ChannelMessages] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    complete = False
+    offset = len(MCAP_MAGIC)
+    size = len(data)
+    decompressor = zstandard.ZstdDecompressor()
+
+    def handle(opcode: int, body: memoryview) -> None:
+        if opcode == Opcode.SCHEMA:
+            schema_id, name_length = struct.unpack_from("<HI", body, 0)
+            position = 6
+            name = bytes(body[position : position + name_length]).decode()
+            position += name_length
+            (encoding_length,) = struct.unpack_from("<I", body, position)
+            position += 4
+            encoding = bytes(body[position : position + encoding_length]).decode()
+            position += encoding_length
+            (data_length,) = struct.unpack_from("<I", body, position)
+            position += 4
+            schemas[schema_id] = (name, encoding, bytes(body[position : position + data_length]))
+        elif opcode == Opcode.CHANNEL:
+            channel_id, schema_id, topic_length = struct.unpack_from("<HHI", body, 0)
+            topic = bytes(body[8 : 8 + topic_length]).decode()
+            channels.setdefault(channel_id, _ChannelMessages(topic, schema_id, [], []))
+        elif opcode == Opcode.METADATA:
+            (name_length,) = struct.unpack_from("<I", body, 0)
+            name = bytes(body[4 : 4 + name_length]).decode()
+            position = 4 + name_length
+            (map_length,) = struct.unpack_from("<I", body, position)
+            position += 4
+            end = position + map_length
+            values = {}
+            while position < end:
+                (key_length,) = struct.unpack_from("<I", body, position)
+                key = bytes(body[position + 4 : position + 4 + key_length]).decode()
+                position += 4 + key_length
+                (value_length,) = struct.unpack_from("<I", body, position)
+                values[key] = bytes(body[position + 4 : position + 4 + value_length]).decode()
+                position += 4 + value_length
+            metadata[name] = values
+
+    message_header = struct.Struct("<HIQQ")
+    while offset + _RECORD_HEADER.size <= size:
+        opcode, length = _RECORD_HEADER.unpack_from(data, offset)
+        body_start = offset + _RECORD_HEADER.size
+        if body_start + length > size:
+            break  # cut off by a killed writer
+        body = data[body_start : body_start + length]
+        offset = body_start + length
+        if opcode == Opcode.DATA_END:
+            complete = bytes(data[-len(MCAP_MAGIC) :]) == MCAP_MAGIC
+            break
+        if opcode == Opcode.CHUNK:
+            _, _, uncompressed_size, crc = _CHUNK_HEADER.unpack_from(body, 0)
+            position = _CHUNK_HEADER.size
+            (compression_length,) = struct.unpack_from("<I", body, position)
+            position += 4
+            compression = bytes(body[position : position + compression_length]).decode()
+            position += compression_length
+            (records_length,) = struct.unpack_from("<Q", body, position)
+            position += 8
+            compressed = body[position : position + records_length]
+            if compression == "zstd":
+                records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
+            elif compression == "":
+                records = compressed
+            elif compression == "lz4":
+                import lz4.frame
+
+                records = memoryview(lz4.frame.decompress(bytes(compressed)))
+            else:
+                raise ValueError(f"unsupported chunk compression {compression!r}")
+            if crc and zlib.crc32(records) != crc:
+                raise ValueError(f"chunk at byte {body_start - _RECORD_HEADER.size} fails its CRC check")
+            inner = 0
+            while inner + _RECORD_HEADER.size <= len(records):
+                inner_opcode, inner_length = _RECORD_HEADER.unpack_from(records, inner)
+                inner_body = inner + _RECORD_HEADER.size
+                if inner_opcode == Opcode.MESSAGE:
+                    channel_id, sequence, _, _ = message_header.unpack_from(records, inner_body)
+                    channel = channels.get(channel_id)
+                    if channel is not None:
+                        channel.payloads.append(records[inner_body + message_header.size : inner_body + inner_length])
+                        channel.steps.append(sequence)
+                else:
+                    handle(inner_opcode, records[inner_body : inner_body + inner_length])
+                inner = inner_body + inner_length
+        elif opcode == Opcode.MESSAGE:
+            channel_id, sequence, _, _ = message_header.unpack_from(body, 0)
+            channel = channels.get(channel_id)
+            if channel is not None:
+                channel.payloads.append(body[message_header.size :])
+                channel.steps.append(sequence)
+        else:
+            handle(opcode, body)
+
+    per_series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    time_parts: tuple[np.ndarray, np.ndarray] | None = None
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
+        if schema is None or schema[0] != SCHEMA_NAME:
+            continue
+        steps, times, values = _decode_series(channel.payloads, schema[2])
+        per_series[channel.topic.lstrip("/")] = (steps, values)
+        if time_parts is None:
+            time_parts = (steps, times.reshape(-1, 1))
+    if time_parts is not None:
+        per_series[TIME_SERIES] = time_parts
+    steps, values = align_series(per_series)
+    time_values = values.pop(TIME_SERIES, None)
+    time = time_values[:, 0] if time_values is not None else steps.astype(np.float64)
+    return RawColumns(
+        steps=steps, time=time, values=values, meta=meta_from_metadata_records(metadata), complete=complete
+    )
+
+
+def _decode_series(payloads: Sequence[memoryview], schema_data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Decode ``delay_id.Series`` payloads into (steps (m,), t (m,), values (m, width)).
+
+    Payloads in the writer's fixed layout are decoded with numpy in one go; anything else
+    (another protobuf writer's field order, varints, ...) goes through protobuf itself.
+    """
+    count = len(payloads)
+    if count == 0:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0))
+    length = len(payloads[0])
+    if all(len(payload) == length for payload in payloads) and length >= 18:
+        width_bytes = length - 18
+        prefix = b""
+        if width_bytes:
+            # key byte, varint length, values
+            for varint_length in (1, 2, 3):
+                if (width_bytes - 1 - varint_length) % 8 == 0:
+                    width = (width_bytes - 1 - varint_length) // 8
+                    if len(_varint(8 * width)) == varint_length:
+                        prefix = bytes([_KEY_VALUES]) + _varint(8 * width)
+                        break
+            else:
+                width = -1
+        else:
+            width = 0
+        if width >= 0:
+            fields: list[tuple[str, Any]] = [("key_t", "u1"), ("t", "<f8"), ("key_step", "u1"), ("step", "<u8")]
+            if width:
+                fields += [("prefix", "u1", (len(prefix),)), ("values", "<f8", (width,))]
+            dtype = np.dtype(fields)
+            rows = np.frombuffer(b"".join(payloads), dtype=dtype)
+            expected_prefix = np.frombuffer(prefix, np.uint8)
+            if (
+                (rows["key_t"] == _KEY_T).all()
+                and (rows["key_step"] == _KEY_STEP).all()
+                and (not width or (rows["prefix"] == expected_prefix).all())
+            ):
+                values = rows["values"].reshape(count, width) if width else np.zeros((count, 0))
+                return rows["step"].astype(np.int64), rows["t"].astype(np.float64), values.astype(np.float64)
+    message_class = _message_class(schema_data)
+    steps, times, values = [], [], []
+    for payload in payloads:
+        message = message_class.FromString(bytes(payload))
+        steps.append(message.step)
+        times.append(message.t)
+        values.append(list(message.values))
+    width = len(values[0])
+    return np.asarray(steps, np.int64), np.asarray(times, np.float64), np.asarray(values, np.float64).reshape(count, width)
+
+
+def _message_class(schema_data: bytes) -> Any:
+    descriptor_set = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_set.file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(SCHEMA_NAME))

@@ -1,0 +1,159 @@
+"""One episode's files: an ``.rrd`` and/or an ``.mcap``, written block by block.
+
+:class:`EpisodeRecorder` claims the file names, opens one writer per format, passes every block
+of steps to each and finishes them. It knows nothing about Gymnasium; the wrappers in
+:mod:`logging_tools.wrappers` feed it.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import LoggingError
+from .files import claim_episode_files
+from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
+from .rerun_adapter import RrdEpisodeWriter
+from .series import SeriesSpec
+
+#: Formats a logger can write.
+FORMATS = ("rrd", "mcap")
+
+
+def check_formats(formats: Sequence[str]) -> tuple[str, ...]:
+    """Validate the ``formats`` argument of a logger.
+
+    Raises
+    ------
+    LoggingError
+        For an unknown or repeated format, or none at all.
+    """
+    if isinstance(formats, str):
+        formats = (formats,)
+    chosen = tuple(formats)
+    unknown = [name for name in chosen if name not in FORMATS]
+    if unknown or not chosen or len(set(chosen)) != len(chosen):
+        raise LoggingError(f"formats must be a non-empty selection of {FORMATS}, got {chosen!r}")
+    return chosen
+
+
+class EpisodeRecorder:
+    """Writes one episode to one file per format.
+
+    Parameters
+    ----------
+    directory : pathlib.Path
+        Checked log directory.
+    stem : str
+        Wanted file name without extension (a free suffix is added if it is taken).
+    formats : tuple of str
+        Subset of :data:`FORMATS`.
+    overwrite : bool
+        Replace existing files of the same name.
+    flush_every : int
+        Largest block of steps that will be written at once.
+    """
+
+    def __init__(
+        self, directory: Path, stem: str, formats: tuple[str, ...], *, overwrite: bool, flush_every: int
+    ) -> None:
+        claimed = claim_episode_files(directory, stem, formats, overwrite=overwrite)
+        self.paths: dict[str, Path] = {name: path for name, (path, _) in claimed.items()}
+        self.stem = next(iter(self.paths.values())).stem
+        self._writers: list[Any] = []
+        self._begun = False
+        self._finished = False
+        handed_over: set[str] = set()
+        try:
+            for file_format, (path, descriptor) in claimed.items():
+                handed_over.add(file_format)
+                if file_format == "rrd":
+                    os.close(descriptor)  # rerun's file sink opens the path itself
+                    recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, "delay-id/" + self.stem))
+                    self._writers.append(RrdEpisodeWriter(path, recording_id=recording_id, recording_name=self.stem))
+                else:
+                    stream = os.fdopen(descriptor, "wb", buffering=1 << 20)
+                    self._writers.append(McapEpisodeWriter(stream, path, capacity=flush_every))
+        except Exception as error:
+            for writer in self._writers:
+                try:
+                    writer.finish()
+                except Exception:
+                    pass
+            for file_format, (path, descriptor) in claimed.items():
+                if file_format not in handed_over:
+                    os.close(descriptor)
+                path.unlink(missing_ok=True)
+            raise LoggingError(f"cannot open episode files {self.stem} in {directory}: {error}") from error
+
+    @property
+    def begun(self) -> bool:
+        """Whether :meth:`begin` has run."""
+        return self._begun
+
+    @property
+    def finished(self) -> bool:
+        """Whether :meth:`finish` has run."""
+        return self._finished
+
+    def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
+        """Register the series and write the episode's metadata (static, at the start)."""
+        self._begun = True
+        self._call("begin", layout, meta)
+
+    def write_block(self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]) -> None:
+        """Write ``k`` steps to every file; when this returns they are in the files.
+
+        Parameters
+        ----------
+        time : numpy.ndarray, shape (k,)
+            Simulation time in seconds.
+        steps : numpy.ndarray of int64, shape (k,)
+            Step indices.
+        columns : sequence of (str, numpy.ndarray of shape (k, width))
+            Series values in layout order (the time series excluded).
+        """
+        if len(time):
+            self._call("write_block", time, steps, columns)
+
+    def finish(self, meta: Mapping[str, Any], end: Mapping[str, Any]) -> None:
+        """Write the end-of-episode metadata and close every file. Idempotent.
+
+        Parameters
+        ----------
+        meta : mapping
+            The full metadata including ``end`` (the ``.rrd`` replaces its static document).
+        end : mapping
+            The end-of-episode record alone (the ``.mcap`` appends it as a metadata record).
+        """
+        if self._finished:
+            return
+        self._finished = True
+        errors = []
+        for writer in self._writers:
+            try:
+                if isinstance(writer, RrdEpisodeWriter):
+                    writer.write_meta(meta)
+                else:
+                    writer.write_metadata(EPISODE_END_METADATA, end)
+            except Exception as error:  # still close the file
+                errors.append((writer.path, error))
+            try:
+                writer.finish()
+            except Exception as error:
+                errors.append((writer.path, error))
+        if errors:
+            path, error = errors[0]
+            raise LoggingError(f"cannot finish {path}: {error}") from error
+
+    def _call(self, method: str, *arguments: Any) -> None:
+        for writer in self._writers:
+            try:
+                getattr(writer, method)(*arguments)
+            except Exception as error:
+                raise LoggingError(f"cannot write {writer.path}: {error}") from error

@@ -1,0 +1,398 @@
+"""Every call into rerun-sdk lives here (written against rerun-sdk 0.41).
+
+Rerun's Python API changes with every minor release, so the rest of ``logging_tools`` only uses
+the small surface below: :class:`RrdEpisodeWriter` (one ``RecordingStream`` per episode, each
+with its own file sink; no global recording state), :func:`read_rrd_columns` (reads our own
+layout and the layout ``rerun mcap convert`` makes of our MCAP files),
+:func:`complete_prefix_length` (the part of an unfinished ``.rrd`` that holds whole messages) and
+the bundled command line (:func:`rerun_command`).
+
+Layout of an episode ``.rrd``:
+
+- timelines ``sim_time`` (a duration: simulation seconds, never the wall clock) and ``step``
+  (a sequence: the number of ``step()`` calls, 1 for the first step);
+- one ``Scalars`` entity per series (``/obs/x``, ``/action``, ``/info/truth``, ...), written in
+  columns with ``send_columns``, plus ``/time`` holding simulation time as exact float64;
+- static ``SeriesLines`` (names and colours) per entity;
+- static ``/meta``: a ``TextDocument`` (markdown, for people) and the component
+  ``episode_json`` (the metadata as JSON, for :func:`logging_tools.read_episode`);
+- a default blueprint: estimate vs truth per unknown, the switching function Delta, state, input.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
+
+from .columns import RawColumns, align_series, seconds_to_nanoseconds
+from .mcap_format import meta_from_metadata_records
+from .series import TIME_SERIES, SeriesSpec
+
+APPLICATION_ID = "delay_id"
+SIM_TIME_TIMELINE = "sim_time"
+STEP_TIMELINE = "step"
+META_ENTITY = "/meta"
+META_COMPONENT = "episode_json"
+SCALARS_COMPONENT = "Scalars:scalars"
+#: Component that ``rerun mcap convert`` makes of our protobuf ``delay_id.Series`` messages.
+CONVERTED_MCAP_COMPONENT = "delay_id.Series:message"
+CONVERTED_MCAP_METADATA_ENTITY = "/__mcap_metadata"
+
+#: First bytes of every ``.rrd`` file (Rerun's file header, 12 bytes long).
+RRD_MAGIC = b"RRF2"
+_RRD_FILE_HEADER_LENGTH = 12
+_RRD_MESSAGE_HEADER = struct.Struct("<QQ")  # (kind, payload length)
+_RRD_KIND_END = 0
+
+#: Colours of the series' components, in order (matplotlib's tab10).
+PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+
+class _DurationColumn:
+    """A ``TimeColumnLike`` of nanosecond durations, built without rerun's slow conversion.
+
+    ``rr.TimeColumn(duration=float_seconds)`` spends about a millisecond per 4096 rows inside
+    pyarrow's timedelta conversion; casting an int64 array costs microseconds.
+    """
+
+    def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
+        self._timeline = timeline
+        self._times = pa.array(nanoseconds, pa.int64()).cast(pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return self._timeline
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._times
+
+
+def entity_path(series_name: str) -> str:
+    """Rerun entity path of a series: ``"obs/x"`` -> ``"/obs/x"``."""
+    return "/" + series_name
+
+
+class RrdEpisodeWriter:
+    """Streams one episode into one ``.rrd`` file through its own ``RecordingStream``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        File to write; already reserved (created empty) by the caller.
+    recording_id : str
+        Rerun recording id (derived from the file name, so the same run gives the same id).
+    recording_name : str
+        Name shown in the viewer's recording list.
+    """
+
+    def __init__(self, path: Path, *, recording_id: str, recording_name: str) -> None:
+        self.path = Path(path)
+        self._recording = rr.RecordingStream(
+            APPLICATION_ID,
+            recording_id=recording_id,
+            make_default=False,
+            make_thread_default=False,
+            send_properties=False,  # the default properties carry a wall-clock start time
+            batcher_config=rr.ChunkBatcherConfig.NEVER(),  # our columns are already batched
+        )
+        self._recording.save(str(self.path))
+        self._recording.send_recording_name(recording_name)
+        self._closed = False
+
+    def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
+        """Log the static styling, the metadata and the default blueprint."""
+        for spec in layout:
+            if spec.name == TIME_SERIES:
+                continue
+            colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
+            self._recording.log(
+                entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True
+            )
+        self.write_meta(meta)
+        self._recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
+
+    def write_meta(self, meta: Mapping[str, Any]) -> None:
+        """Log (or replace) the static metadata document and its JSON form."""
+        self._recording.log(
+            META_ENTITY,
+            rr.TextDocument(metadata_markdown(meta), media_type=rr.MediaType.MARKDOWN),
+            rr.AnyValues(**{META_COMPONENT: json.dumps(meta, sort_keys=True)}),
+            static=True,
+        )
+
+    def write_block(
+        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
+    ) -> None:
+        """Send ``k`` steps of every series as columns, then wait until they reach the file.
+
+        Parameters
+        ----------
+        time : numpy.ndarray, shape (k,)
+            Simulation time in seconds.
+        steps : numpy.ndarray of int64, shape (k,)
+            Step indices.
+        columns : sequence of (str, numpy.ndarray of shape (k, width))
+            Series name and values.
+        """
+        indexes = [
+            _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time)),
+            rr.TimeColumn(STEP_TIMELINE, sequence=steps),
+        ]
+        send = self._recording.send_columns
+        send(entity_path(TIME_SERIES), indexes=indexes, columns=rr.Scalars.columns(scalars=time))
+        for name, values in columns:
+            send(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+        self._recording.flush()
+
+    def finish(self) -> None:
+        """Flush everything and close the file (writes Rerun's footer). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._recording.flush()
+        self._recording.disconnect()
+
+
+def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rrb.Blueprint:
+    """The default view layout of an episode.
+
+    Estimate vs truth per unknown (component k of ``action`` beside component k of
+    ``info/truth``), the switching function Delta (``info/residual``), the state ``obs/x``, the
+    input ``obs/u``, every other series in tabs, and the metadata document.
+    """
+    by_name = {spec.name: spec for spec in layout}
+    estimate_views: list[rrb.TimeSeriesView] = []
+    action, truth = by_name.get("action"), by_name.get("info/truth")
+    if action is not None and truth is not None and action.width == truth.width:
+        unknowns = list(meta.get("unknowns") or [])
+        names = unknowns if len(unknowns) == action.width else list(action.labels)
+        for k, unknown in enumerate(names):
+            visible = [j == k for j in range(action.width)]
+            estimate_views.append(
+                rrb.TimeSeriesView(
+                    name=f"{unknown}: estimate vs truth",
+                    origin="/",
+                    contents=["/action", "/info/truth"],
+                    overrides={
+                        "/action": rr.SeriesLines.from_fields(visible_series=visible),
+                        "/info/truth": rr.SeriesLines.from_fields(visible_series=visible),
+                    },
+                )
+            )
+    elif action is not None:
+        estimate_views.append(rrb.TimeSeriesView(name="action (estimate)", origin="/action"))
+    named_views = {
+        "info/residual": "Δ switching function (info/residual)",
+        "obs/x": "state x",
+        "obs/u": "input u",
+    }
+    main_views = [
+        rrb.TimeSeriesView(name=title, origin=entity_path(name))
+        for name, title in named_views.items()
+        if name in by_name
+    ]
+    shown = {"action", "info/truth", TIME_SERIES, "obs/t", *named_views}
+    other_views = [
+        rrb.TimeSeriesView(name=spec.name, origin=entity_path(spec.name))
+        for spec in layout
+        if spec.name not in shown
+    ]
+    if truth is not None and not estimate_views:
+        other_views.insert(0, rrb.TimeSeriesView(name="truth", origin="/info/truth"))
+    text_view = rrb.TextDocumentView(name="metadata", origin=META_ENTITY)
+    left = estimate_views + main_views[:1]
+    right = main_views[1:]
+    columns: list[Any] = []
+    if left:
+        columns.append(rrb.Vertical(*left))
+    if right:
+        columns.append(rrb.Vertical(*right))
+    columns.append(rrb.Tabs(text_view, *other_views))
+    return rrb.Blueprint(rrb.Horizontal(*columns), collapse_panels=False)
+
+
+def metadata_markdown(meta: Mapping[str, Any]) -> str:
+    """The metadata as a markdown document for the viewer's text view."""
+    lines = [f"# {meta.get('name', 'episode')}", ""]
+    summary_keys = ("env_id", "scenario", "estimator", "seed", "episode_index", "env_index", "time_source", "dt")
+    lines += ["| key | value |", "|---|---|"]
+    lines += [f"| {key} | {meta[key]} |" for key in summary_keys if meta.get(key) is not None]
+    end = meta.get("end")
+    if end:
+        lines += [f"| {key} | {value} |" for key, value in end.items() if not isinstance(value, (dict, list))]
+    for title, key in (("Estimator parameters", "estimator_params"), ("Env kwargs", "env_kwargs")):
+        if meta.get(key):
+            lines += ["", f"## {title}", "", "```json", json.dumps(meta[key], indent=2, sort_keys=True), "```"]
+    if meta.get("scenario_source"):
+        lines += ["", "## Scenario", "", "```toml", str(meta["scenario_source"]).rstrip(), "```"]
+    if meta.get("versions"):
+        lines += ["", "## Versions", ""] + [f"- {name}: {version}" for name, version in meta["versions"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def read_rrd_columns(path: Path) -> RawColumns:
+    """Read an episode ``.rrd``: our own layout, or ``rerun mcap convert``'s of our MCAP files.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file; a file without a footer (unfinished) is read too, with ``complete=False``.
+
+    Raises
+    ------
+    RuntimeError
+        When rerun cannot decode the file.
+    """
+    complete = has_footer(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "RRD file has no footer" for unfinished files
+        reader = RrdReader(path)
+        chunks = list(reader.stream())
+    per_series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    converted_time: list[tuple[np.ndarray, np.ndarray]] = []
+    latest_meta: tuple[bytes, str] | None = None
+    mcap_metadata: dict[str, tuple[bytes, dict[str, str]]] = {}
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        entity = chunk.entity_path
+        if chunk.is_static:
+            row_ids = batch.column(0).to_pylist()
+            if entity == META_ENTITY and META_COMPONENT in names:
+                for row_id, value in zip(row_ids, batch.column(META_COMPONENT).to_pylist()):
+                    if value and (latest_meta is None or row_id > latest_meta[0]):
+                        latest_meta = (row_id, value[0])
+            elif entity == CONVERTED_MCAP_METADATA_ENTITY:
+                for name in names[1:]:
+                    for row_id, value in zip(row_ids, batch.column(name).to_pylist()):
+                        if value and (name not in mcap_metadata or row_id > mcap_metadata[name][0]):
+                            mcap_metadata[name] = (row_id, {pair["first"]: pair["second"] for pair in value[0]})
+            continue
+        series_name = entity.lstrip("/")
+        if SCALARS_COMPONENT in names and STEP_TIMELINE in names:
+            steps = batch.column(STEP_TIMELINE).to_numpy(zero_copy_only=False).astype(np.int64)
+            lists = batch.column(SCALARS_COMPONENT)
+            flat = lists.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+            width = flat.size // max(len(steps), 1) if len(steps) else 0
+            per_series.setdefault(series_name, []).append((steps, flat.reshape(len(steps), width)))
+        elif CONVERTED_MCAP_COMPONENT in names:
+            messages = batch.column(CONVERTED_MCAP_COMPONENT).flatten()
+            steps = messages.field("step").to_numpy(zero_copy_only=False).astype(np.int64)
+            times = messages.field("t").to_numpy(zero_copy_only=False).astype(np.float64)
+            flat = messages.field("values").flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+            width = flat.size // max(len(steps), 1) if len(steps) else 0
+            per_series.setdefault(series_name, []).append((steps, flat.reshape(len(steps), width)))
+            converted_time.append((steps, times.reshape(-1, 1)))
+    if converted_time:
+        per_series[TIME_SERIES] = converted_time
+    merged = {
+        name: (np.concatenate([s for s, _ in parts]), np.concatenate([v for _, v in parts]))
+        for name, parts in per_series.items()
+    }
+    steps, values = align_series(merged)
+    time_values = values.pop(TIME_SERIES, None)
+    time = time_values[:, 0] if time_values is not None else steps.astype(np.float64)
+    meta: dict[str, Any] = {}
+    if latest_meta is not None:
+        meta = json.loads(latest_meta[1])
+    else:
+        meta = meta_from_metadata_records({name: record for name, (_, record) in mcap_metadata.items()})
+    return RawColumns(steps=steps, time=time, values=values, meta=meta, complete=complete)
+
+
+def has_footer(path: Path) -> bool:
+    """Whether an ``.rrd`` file ends with Rerun's end-of-stream message (it was finished).
+
+    Walks the message headers; a file cut inside a message, or without the end marker, is
+    unfinished.
+    """
+    return _scan_frames(path)[1]
+
+
+def complete_prefix_length(path: Path) -> int:
+    """Length in bytes of the leading part of an ``.rrd`` made of whole messages.
+
+    A process killed while writing leaves a file that may end inside a message; rerun's reader
+    rejects such a file whole, so recovery reads this prefix only.
+    """
+    return _scan_frames(path)[0]
+
+
+def _scan_frames(path: Path) -> tuple[int, bool]:
+    size = os.path.getsize(path)
+    with open(path, "rb") as stream:
+        header = stream.read(_RRD_FILE_HEADER_LENGTH)
+        if len(header) < _RRD_FILE_HEADER_LENGTH or not header.startswith(RRD_MAGIC):
+            return 0, False
+        offset = _RRD_FILE_HEADER_LENGTH
+        while offset + _RRD_MESSAGE_HEADER.size <= size:
+            stream.seek(offset)
+            kind, length = _RRD_MESSAGE_HEADER.unpack(stream.read(_RRD_MESSAGE_HEADER.size))
+            end = offset + _RRD_MESSAGE_HEADER.size + length
+            if end > size:
+                break
+            if kind == _RRD_KIND_END:
+                return offset, True
+            offset = end
+        return offset, False
+
+
+def rerun_command() -> list[str]:
+    """The command that runs the rerun CLI bundled with rerun-sdk."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.exists():
+            return [str(binary)]
+    except ImportError:
+        pass
+    return [sys.executable, "-m", "rerun"]
+
+
+def run_rerun(arguments: Sequence[str], *, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """Run the bundled rerun CLI with ``arguments`` and capture its output."""
+    return subprocess.run([*rerun_command(), *arguments], capture_output=True, text=True, timeout=timeout)
+
+
+def verify_rrd(path: Path) -> tuple[bool, str]:
+    """``rerun rrd verify PATH``: whether rerun loads the file, and what it said."""
+    result = run_rerun(["rrd", "verify", str(path)])
+    output = (result.stdout + result.stderr).strip()
+    return result.returncode == 0, output.splitlines()[-1] if output else ""
+
+
+def convert_mcap_to_rrd_with_rerun(source: Path, destination: Path) -> subprocess.CompletedProcess[str]:
+    """``rerun mcap convert SOURCE -o DESTINATION`` with a duration timeline (simulation time)."""
+    return run_rerun(["mcap", "convert", str(source), "-o", str(destination), "--timeline-type", "duration"])
+
+
+def viewer_command(paths: Sequence[Path], *, web: bool) -> list[str]:
+    """The command that opens ``paths`` in the Rerun viewer (``--web-viewer`` serves it over HTTP)."""
+    command = [*rerun_command(), *(str(path) for path in paths)]
+    if web:
+        command.append("--web-viewer")
+    return command
