@@ -1,0 +1,319 @@
+"""Compiled update laws of the sliding-mode estimators, batched over sub-envs (axis 0).
+
+They reuse `delay_env.core`'s history buffer, right-hand side and input functions: the
+estimator's model of the plant is the same code as the plant, fed with what it observes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from delay_env import core
+from delay_env.core import (
+    D_N,
+    D_P,
+    D_T,
+    D_U,
+    FS_EC,
+    FS_FAMP,
+    FS_FW,
+    FS_TDVAL,
+    IS_EIDX,
+    IS_EISB,
+    IS_ECOL,
+    IS_EOFF,
+    IS_P2COL,
+    IS_TDIDX,
+    _dim,
+    _fseg,
+    _iseg,
+    history_prefix,
+    history_push,
+    history_value,
+    input_prefix,
+    input_value,
+    param_values,
+    residual_and_jacobian,
+)
+
+_jit = nb.njit(cache=True, nogil=True)
+
+LAW_A, LAW_B, LAW_C = 0, 1, 2
+EXPLICIT, IMPLICIT, SATURATED = 0, 1, 2
+
+
+@_jit
+def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, jac, work):
+    """Algorithm C's switching function and its sensitivity, derivative-free.
+
+    (55): Delta~(t) = x(t) - x(0) - sum_i int_0^t f_i(xi, h_i) dxi - int_0^t W
+    (57): d Delta~ / d h_i = f~_i = A_i [x(t - h_i) - x(-h_i)] + B_i [u(t - h_i) - u(-h_i)]
+    and d Delta~ / d a = -c int_0^t y(xi - h) dxi for an entry c*a of A or B.
+    The integrals are prefix sums of the history (O(1) per step)."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    T = _dim(pi, D_T)
+    U = _dim(pi, D_U)
+    param_values(t, pi, pf, theta, True, pv)
+    tdidx0 = _iseg(pi, IS_TDIDX)
+    tdval0 = _fseg(pi, FS_TDVAL)
+    eoff0 = _iseg(pi, IS_EOFF)
+    ecol0 = _iseg(pi, IS_ECOL)
+    eisb0 = _iseg(pi, IS_EISB)
+    eidx0 = _iseg(pi, IS_EIDX)
+    ec0 = _fseg(pi, FS_EC)
+    p2c0 = _iseg(pi, IS_P2COL)
+    w = n + p
+    ps0 = work[0:w]  # P0 at t - d  (x then u)
+    ps1 = work[w : 2 * w]
+    pm0 = work[2 * w : 3 * w]  # P0 at -d
+    pm1 = work[3 * w : 4 * w]
+    ys = work[4 * w : 5 * w]  # y(t - d)
+    dys = work[5 * w : 6 * w]
+    ym = work[6 * w : 7 * w]  # y(-d)
+    dym = work[7 * w : 8 * w]
+    for j in range(n):
+        delta[j] = x_now[j] - x0[j]
+        for c in range(U):
+            jac[j, c] = 0.0
+    for term in range(T):
+        for j in range(n):
+            r = term * n + j
+            e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
+            if e_lo == e_hi:
+                continue
+            didx = pi[tdidx0 + r]
+            d = pv[didx] if didx >= 0 else pf[tdval0 + r]
+            s = t - d
+            history_prefix(hist, i, k, s, pi, pf, ps0[0:n], ps1[0:n])
+            history_prefix(hist, i, k, -d, pi, pf, pm0[0:n], pm1[0:n])
+            history_value(hist, i, k, s, s + 1.0, pi, pf, ys[0:n], dys[0:n])
+            history_value(hist, i, k, -d, -d + 1.0, pi, pf, ym[0:n], dym[0:n])
+            if p > 0:
+                input_prefix(sig, s, pi, pf, ps0[n:w], ps1[n:w])
+                input_prefix(sig, -d, pi, pf, pm0[n:w], pm1[n:w])
+                input_value(sig, s, s + 1.0, pi, pf, ys[n:w], dys[n:w])
+                input_value(sig, -d, -d + 1.0, pi, pf, ym[n:w], dym[n:w])
+            ftilde = 0.0
+            for e in range(e_lo, e_hi):
+                col = pi[ecol0 + e]
+                yc = col + n if pi[eisb0 + e] == 1 else col
+                idx = pi[eidx0 + e]
+                c = pf[ec0 + e]
+                val = c * pv[idx] if idx >= 0 else c
+                integral = ps0[yc] - pm0[yc]  # int_0^t y(xi - d) dxi
+                delta[j] -= val * integral
+                ftilde += val * (ys[yc] - ym[yc])
+                if idx >= 0:
+                    colp = pi[p2c0 + idx]
+                    if colp >= 0:
+                        jac[j, colp] -= c * integral
+            if didx >= 0:
+                cold = pi[p2c0 + didx]
+                if cold >= 0:
+                    jac[j, cold] += ftilde  # (57)
+    if _dim(pi, core.D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
+        fw0 = _fseg(pi, FS_FW)
+        om, ph = pf[fw0], pf[fw0 + 1]
+        wint = (math.cos(ph) - math.cos(om * t + ph)) / om if om != 0.0 else math.sin(ph) * t
+        for j in range(n):
+            delta[j] -= pf[fa0 + j] * wint
+
+
+@_jit
+def _switch(value, disc, eps):
+    """sign(value) (25), or its boundary-layer saturation sat(value / eps)."""
+    if disc == SATURATED:
+        v = value / eps
+        return max(-1.0, min(1.0, v))
+    if value > 0.0:
+        return 1.0
+    if value < 0.0:
+        return -1.0
+    return 0.0
+
+
+@_jit
+def _rates(jac, gain, auto, gscale, decay, U, n, rate_out):
+    """Per-unknown rate bound r_c = L_c sum_j |d Delta_j / d theta_c| (the explicit step's
+    largest speed). With automatic gains L_c = gain_c / gscale_c, where gscale_c is a decaying
+    peak of sum_j |d Delta_j / d theta_c|: the estimate then moves at most gain_c per second."""
+    for c in range(U):
+        mag = 0.0
+        for j in range(n):
+            mag += abs(jac[j, c])
+        if auto:
+            gscale[c] = max(mag, gscale[c] * decay)
+            L = gain[c] / gscale[c] if gscale[c] > 0.0 else 0.0
+        else:
+            L = gain[c]
+        rate_out[c] = L * mag
+
+
+@_jit
+def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
+    """Implicit sign step: the step zeroing the linearised Delta, weighted by the gains, when
+    it fits in the explicit step's box [-dt r_c, dt r_c]; else clipped to that box.
+
+    delta (n,), jac (n, U) = d Delta / d theta, rows: list of equations used (mask (n,))."""
+    n = delta.shape[0]
+    # solve (J R J^T + lambda I) y = Delta, step = -R J^T y   (least-norm, gain-weighted)
+    trace = 0.0
+    for a in range(n):
+        for b in range(n):
+            acc = 0.0
+            if rows[a] and rows[b]:
+                for c in range(U):
+                    acc += jac[a, c] * rate[c] * jac[b, c]
+            mat[a, b] = acc
+        trace += mat[a, a]
+    lam = 1e-12 * trace + 1e-300
+    for a in range(n):
+        if rows[a]:
+            mat[a, a] += lam
+            rhs[a] = delta[a]
+        else:
+            for b in range(n):
+                mat[a, b] = 0.0
+            mat[a, a] = 1.0
+            rhs[a] = 0.0
+    y = np.linalg.solve(mat, rhs)
+    for c in range(U):
+        acc = 0.0
+        for a in range(n):
+            acc += jac[a, c] * y[a]
+        s = -rate[c] * acc
+        bound = dt * rate[c]
+        step_out[c] = max(-bound, min(bound, s))
+
+
+@_jit
+def sliding_mode_update(
+    x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
+    law, disc, eps, low, high, row_cols, x0, dt, work, delta_out,
+):
+    """One observation for every sub-env: push it into the history, then update theta.
+
+    x_obs, xd_obs : (N, n) observed x and x' (x' from a differentiator when not measured).
+    theta : (N, U) estimates, updated in place and projected onto [low, high].
+    theta_rows : (N, n, U) Algorithm B's per-equation copies (49) of the delay estimates.
+    gain : (U,) L (auto: the largest speed per second); gscale (N, U): sensitivity scale.
+    law : LAW_A (36), LAW_B (49), LAW_C (56); disc: EXPLICIT, IMPLICIT or SATURATED.
+    row_cols : (n, U) 1 where Algorithm B keeps a per-equation copy of column c in row j.
+    Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
+    """
+    N = x_obs.shape[0]
+    n = x_obs.shape[1]
+    U = theta.shape[1]
+    P = _dim(pi, core.D_P_)
+    for i in range(N):
+        for l in range(n):
+            if not (math.isfinite(x_obs[i, l]) and math.isfinite(xd_obs[i, l])):
+                return i
+    pv = np.empty(max(P, 1))
+    delta = np.empty(n)
+    jac = np.empty((n, U))
+    rate = np.empty(U)
+    step = np.empty(U)
+    mat = np.empty((n, n))
+    rhs = np.empty(n)
+    rows = np.ones(n, dtype=np.bool_)
+    th = np.empty(U)
+    for i in range(N):
+        k = kstep[i] + 1
+        kstep[i] = k
+        t = k * dt
+        history_push(hist, i, k, x_obs[i], xd_obs[i], xd_obs[i], pi, pf)
+        wk = work[i]
+        if law == LAW_B:
+            # (45)-(49): each equation j with its own copies h_ij of the delays
+            for c in range(U):
+                step[c] = 0.0
+            acc = np.zeros(U)
+            for j in range(n):
+                for c in range(U):
+                    th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
+                residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, th, xd_obs[i], pv,
+                                      delta, jac, wk)
+                delta_out[i, j] = delta[j]
+                for a in range(n):
+                    rows[a] = a == j
+                    if a != j:
+                        for c in range(U):
+                            jac[a, c] = 0.0
+                _rates(jac, gain, auto, gscale[i], decay, U, n, rate)
+                if disc == IMPLICIT:
+                    _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
+                else:
+                    sw = _switch(delta[j], disc, eps[j])
+                    for c in range(U):
+                        L = rate[c] / (abs(jac[j, c]) if jac[j, c] != 0.0 else 1.0)
+                        step[c] = -dt * L * jac[j, c] * sw
+                for c in range(U):
+                    if row_cols[j, c]:
+                        v = theta_rows[i, j, c] + step[c]
+                        theta_rows[i, j, c] = min(high[c], max(low[c], v))
+                    else:
+                        acc[c] += step[c]
+            for c in range(U):
+                count = 0
+                total = 0.0
+                for j in range(n):
+                    if row_cols[j, c]:
+                        count += 1
+                        total += theta_rows[i, j, c]
+                if count > 0:
+                    theta[i, c] = total / count
+                else:
+                    theta[i, c] = min(high[c], max(low[c], theta[i, c] + acc[c]))
+            for a in range(n):
+                rows[a] = True
+            continue
+        if law == LAW_C:
+            integral_residual(t, k, hist, i, sigs[i], pi, pf, theta[i], x_obs[i], x0, pv,
+                              delta, jac, wk)
+        else:
+            residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, theta[i], xd_obs[i], pv,
+                                  delta, jac, wk)
+        for j in range(n):
+            delta_out[i, j] = delta[j]
+        _rates(jac, gain, auto, gscale[i], decay, U, n, rate)
+        if disc == IMPLICIT:
+            _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
+        else:
+            # (36) / (56): d theta_c / dt = -L_c < d Delta / d theta_c, sign(Delta) >
+            for c in range(U):
+                mag = 0.0
+                acc = 0.0
+                for j in range(n):
+                    mag += abs(jac[j, c])
+                    acc += jac[j, c] * _switch(delta[j], disc, eps[j])
+                L = rate[c] / mag if mag > 0.0 else 0.0
+                step[c] = -dt * L * acc
+        for c in range(U):
+            # projection onto [low, high] replaces st(h) of (26): a bound can be left inward
+            theta[i, c] = min(high[c], max(low[c], theta[i, c] + step[c]))
+    return -1
+
+
+@_jit
+def levant_differentiator(x_obs, z, C, dt, out):
+    """Levant's robust exact differentiator (first order), explicit Euler, batched.
+
+        z0' = -1.5 C^(1/2) |z0 - x|^(1/2) sign(z0 - x) + z1,    z1' = -1.1 C sign(z0 - x)
+
+    z (N, n, 2) holds (z0, z1); out (N, n) gets z1 ~ x'. C (N, n) bounds |x''|."""
+    N, n = x_obs.shape
+    for i in range(N):
+        for l in range(n):
+            e = z[i, l, 0] - x_obs[i, l]
+            s = 1.0 if e > 0 else (-1.0 if e < 0 else 0.0)
+            c = C[i, l]
+            v = -1.5 * math.sqrt(c * abs(e)) * s + z[i, l, 1]
+            z[i, l, 0] += dt * v
+            z[i, l, 1] += -dt * 1.1 * c * s
+            out[i, l] = z[i, l, 1]
