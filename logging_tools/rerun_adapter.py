@@ -26,6 +26,7 @@ import os
 import struct
 import subprocess
 import sys
+import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -266,11 +267,18 @@ def read_rrd_columns(path: Path) -> RawColumns:
     RuntimeError
         When rerun cannot decode the file.
     """
-    complete = has_footer(path)
+    prefix_length, complete = _scan_frames(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "RRD file has no footer" for unfinished files
-        reader = RrdReader(path)
-        chunks = list(reader.stream())
+        if complete or prefix_length == os.path.getsize(path):
+            chunks = list(RrdReader(path).stream())
+        else:
+            # Cut inside a message by a killed writer: read the whole messages only.
+            with tempfile.TemporaryDirectory() as directory:
+                prefix_path = Path(directory) / "prefix.rrd"
+                with open(path, "rb") as source, open(prefix_path, "wb") as target:
+                    target.write(source.read(prefix_length))
+                chunks = list(RrdReader(prefix_path).stream())
     per_series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     converted_time: list[tuple[np.ndarray, np.ndarray]] = []
     latest_meta: tuple[bytes, str] | None = None

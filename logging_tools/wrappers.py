@@ -155,9 +155,10 @@ class _OpenEpisodes:
     def time_of(self, rows: slice, env_index: int | None, steps_done: int) -> np.ndarray:
         """Simulation time of the buffered ``rows``, shape (k,)."""
         if self.time_index is not None:
-            values = self.buffers[self.time_index].values[rows]
+            buffer = self.buffers[self.time_index]
+            values = buffer.values[rows]
             values = values if env_index is None else values[:, env_index]
-            return np.ascontiguousarray(values.reshape(len(values), -1)[:, 0])
+            return np.ascontiguousarray(values.reshape(len(values), buffer.spec.width)[:, 0])
         count = len(range(*rows.indices(len(self.buffers[0].values))))
         steps = np.arange(steps_done + 1, steps_done + 1 + count, dtype=np.float64)
         return steps * self.dt if self.dt is not None else steps
@@ -165,7 +166,7 @@ class _OpenEpisodes:
     def write_rows(self, env_index: int | None, stop: int) -> None:
         """Write the buffered rows ``[first_row, stop)`` of one episode to its files."""
         episode = self.episodes[env_index or 0]
-        if episode is None or not self.buffers:
+        if episode is None or not self.buffers or episode.first_row >= stop:
             return
         rows = slice(episode.first_row, stop)
         time = self.time_of(rows, env_index, episode.steps_done)

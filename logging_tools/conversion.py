@@ -1,0 +1,142 @@
+"""Writing an episode that was read back: format conversion and recovery of unfinished files.
+
+Both go through the readers and the same writers the loggers use, so a converted or recovered
+file has the standard layout (series, metadata, blueprint, attachment) of its format.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .columns import RawColumns
+from .errors import LogDirectoryError, LogFileExistsError, LoggingError
+from .episode import read_columns
+from .files import EXTENSIONS
+from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
+from .rerun_adapter import RrdEpisodeWriter
+from .series import TIME_SERIES, SeriesSpec, default_labels, layout_from_json
+
+#: Steps per written block when rewriting a file.
+BLOCK_STEPS = 4096
+
+
+def layout_of(columns: RawColumns) -> tuple[SeriesSpec, ...]:
+    """The series layout: from the metadata, else guessed from the columns (width only)."""
+    known = {spec.name: spec for spec in layout_from_json(columns.meta.get("series", {}))}
+    layout = [known.get(TIME_SERIES, SeriesSpec(TIME_SERIES, (), "float64", ("time",)))]
+    for name, values in columns.values.items():
+        width = values.shape[1] if values.ndim == 2 else 1
+        spec = known.get(name)
+        if spec is None or spec.width != width:
+            shape = (width,)
+            spec = SeriesSpec(name, shape, "float64", default_labels(name, shape))
+        layout.append(spec)
+    return tuple(layout)
+
+
+def write_columns(columns: RawColumns, destination: Path, file_format: str, meta: dict[str, Any]) -> None:
+    """Write ``columns`` as a finished file of ``file_format`` at ``destination`` (created new).
+
+    Raises
+    ------
+    LogFileExistsError
+        When ``destination`` exists.
+    LogDirectoryError
+        When it cannot be created.
+    """
+    layout = layout_of(columns)
+    try:
+        descriptor = os.open(destination, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        raise LogFileExistsError(f"{destination} already exists") from None
+    except OSError as error:
+        raise LogDirectoryError(f"cannot create {destination}: {error.strerror or error}") from error
+    end = dict(meta.get("end") or {})
+    try:
+        if file_format == "rrd":
+            os.close(descriptor)
+            recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, "delay-id/" + destination.stem))
+            writer: Any = RrdEpisodeWriter(destination, recording_id=recording_id, recording_name=destination.stem)
+        else:
+            writer = McapEpisodeWriter(os.fdopen(descriptor, "wb"), destination, capacity=BLOCK_STEPS)
+        writer.begin(layout, meta)
+        names = [spec.name for spec in layout if spec.name != TIME_SERIES]
+        for start in range(0, len(columns.steps), BLOCK_STEPS):
+            stop = start + BLOCK_STEPS
+            blocks = [(name, np.ascontiguousarray(columns.values[name][start:stop])) for name in names]
+            writer.write_block(columns.time[start:stop], columns.steps[start:stop], blocks)
+        if isinstance(writer, RrdEpisodeWriter):
+            writer.write_meta(meta)
+        else:
+            writer.write_metadata(EPISODE_END_METADATA, end)
+        writer.finish()
+    except LoggingError:
+        raise
+    except Exception as error:
+        destination.unlink(missing_ok=True)
+        raise LoggingError(f"cannot write {destination}: {error}") from error
+
+
+def convert(source: Path, destination: Path | None = None) -> tuple[Path, int]:
+    """Convert an episode log between ``.rrd`` and ``.mcap``.
+
+    Parameters
+    ----------
+    source : pathlib.Path
+        A finished log file.
+    destination : pathlib.Path, optional
+        Output file; its extension picks the format. Default: ``source`` with the other
+        format's extension.
+
+    Returns
+    -------
+    (pathlib.Path, int)
+        The file written and its number of steps.
+    """
+    source_format, columns = read_columns(source)
+    if destination is None:
+        target_format = "mcap" if source_format == "rrd" else "rrd"
+        destination = source.with_suffix(EXTENSIONS[target_format])
+    else:
+        target_format = {".rrd": "rrd", ".mcap": "mcap"}.get(destination.suffix.lower())
+        if target_format is None:
+            raise LoggingError(f"cannot tell the output format from {destination}: use .rrd or .mcap")
+    write_columns(columns, destination, target_format, dict(columns.meta))
+    return destination, len(columns.steps)
+
+
+def recovered_path(source: Path) -> Path:
+    """Where :func:`recover` writes: ``name.recovered.rrd`` beside ``name.rrd``."""
+    return source.with_name(f"{source.stem}.recovered{source.suffix}")
+
+
+def recover(source: Path, destination: Path | None = None) -> tuple[Path | None, int]:
+    """Turn a file left by a killed writer into a finished file beside it.
+
+    Every step that reached the file whole (everything up to the writer's last flush) is kept.
+
+    Returns
+    -------
+    (pathlib.Path or None, int)
+        The finished file (None when ``source`` was already finished) and its number of steps.
+    """
+    source_format, columns = read_columns(source)
+    if columns.complete:
+        return None, len(columns.steps)
+    meta = dict(columns.meta)
+    meta["end"] = {
+        "steps": int(len(columns.steps)),
+        "final_time": float(columns.time[-1]) if len(columns.time) else None,
+        "closed_by": "recovered",
+        "recovered_from": source.name,
+    }
+    if "reward" in columns.values:
+        meta["end"]["return"] = float(np.nansum(columns.values["reward"]))
+    destination = destination or recovered_path(source)
+    write_columns(columns, destination, source_format, meta)
+    return destination, len(columns.steps)
