@@ -138,13 +138,13 @@ def _switch(value, disc, eps):
 
 
 @_jit
-def _rates(jac, gain, auto, gscale, decay, U, n, rate_out):
+def _rates(jac, gain, auto, gscale, decay, U, n_rows, rate_out):
     """Per-unknown rate bound r_c = L_c sum_j |d Delta_j / d theta_c| (the explicit step's
     largest speed). With automatic gains L_c = gain_c / gscale_c, where gscale_c is a decaying
     peak of sum_j |d Delta_j / d theta_c|: the estimate then moves at most gain_c per second."""
     for c in range(U):
         mag = 0.0
-        for j in range(n):
+        for j in range(n_rows):
             mag += abs(jac[j, c])
         if auto:
             gscale[c] = max(mag, gscale[c] * decay)
@@ -194,7 +194,7 @@ def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
 @_jit
 def sliding_mode_update(
     x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
-    law, disc, eps, low, high, row_cols, x0, dt, work, delta_out,
+    law, disc, eps, low, high, row_cols, x0, dt, work, delta_out, samples, spacing,
 ):
     """One observation for every sub-env: push it into the history, then update theta.
 
@@ -204,6 +204,8 @@ def sliding_mode_update(
     gain : (U,) L (auto: the largest speed per second); gscale (N, U): sensitivity scale.
     law : LAW_A (36), LAW_B (49), LAW_C (56); disc: EXPLICIT, IMPLICIT or SATURATED.
     row_cols : (n, U) 1 where Algorithm B keeps a per-equation copy of column c in row j.
+    samples, spacing : the switching function is stacked at `samples` grid points `spacing`
+        steps apart (samples = 1: the paper's instantaneous Delta; Algorithm B always uses 1).
     Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
     """
     N = x_obs.shape[0]
@@ -223,6 +225,11 @@ def sliding_mode_update(
     rhs = np.empty(n)
     rows = np.ones(n, dtype=np.bool_)
     th = np.empty(U)
+    delta_s = np.empty(samples * n)
+    jac_s = np.empty((samples * n, U))
+    rows_s = np.ones(samples * n, dtype=np.bool_)
+    mat_s = np.empty((samples * n, samples * n))
+    rhs_s = np.empty(samples * n)
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
@@ -273,25 +280,43 @@ def sliding_mode_update(
             for a in range(n):
                 rows[a] = True
             continue
-        if law == LAW_C:
-            integral_residual(t, k, hist, i, sigs[i], pi, pf, theta[i], x_obs[i], x0, pv,
-                              delta, jac, wk)
-        else:
-            residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, theta[i], xd_obs[i], pv,
-                                  delta, jac, wk)
+        # the switching function at `samples` grid points spread over the window, all
+        # evaluated at the current theta: rows m*n..m*n+n-1 hold Delta(t - m*spacing*dt)
+        for m in range(samples):
+            km = k - m * spacing
+            for a in range(n):
+                r = m * n + a
+                rows_s[r] = km >= 1 or m == 0
+                delta_s[r] = 0.0
+                for c in range(U):
+                    jac_s[r, c] = 0.0
+            if m > 0 and km < 1:
+                continue
+            tm = km * dt
+            bm = km % hist.shape[1]
+            if law == LAW_C:
+                integral_residual(tm, km, hist, i, sigs[i], pi, pf, theta[i], hist[i, bm, 0],
+                                  x0, pv, delta, jac, wk)
+            else:
+                residual_and_jacobian(tm, km, hist, i, sigs[i], pi, pf, theta[i],
+                                      hist[i, bm, 2], pv, delta, jac, wk)
+            for a in range(n):
+                delta_s[m * n + a] = delta[a]
+                for c in range(U):
+                    jac_s[m * n + a, c] = jac[a, c]
         for j in range(n):
-            delta_out[i, j] = delta[j]
-        _rates(jac, gain, auto, gscale[i], decay, U, n, rate)
+            delta_out[i, j] = delta_s[j]
+        _rates(jac_s, gain, auto, gscale[i], decay, U, samples * n, rate)
         if disc == IMPLICIT:
-            _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
+            _implicit_step(delta_s, jac_s, rows_s, rate, dt, U, step, mat_s, rhs_s)
         else:
             # (36) / (56): d theta_c / dt = -L_c < d Delta / d theta_c, sign(Delta) >
             for c in range(U):
                 mag = 0.0
                 acc = 0.0
-                for j in range(n):
-                    mag += abs(jac[j, c])
-                    acc += jac[j, c] * _switch(delta[j], disc, eps[j])
+                for r in range(samples * n):
+                    mag += abs(jac_s[r, c])
+                    acc += jac_s[r, c] * _switch(delta_s[r], disc, eps[r % n])
                 L = rate[c] / mag if mag > 0.0 else 0.0
                 step[c] = -dt * L * acc
         for c in range(U):

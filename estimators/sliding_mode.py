@@ -37,7 +37,8 @@ is projected onto its [min, max] instead, so an estimate on a bound moves inward
 L_c = rate * (max_c - min_c) / G_c(t), with G_c(t) a slowly decaying peak (time constant
 ``scale_memory`` seconds, default max(1 s, h_max)) of sum_j |d Delta_j / d theta_c|. Then no
 estimate moves faster than ``rate`` times its range per second, whatever the units or the size
-of x, and it moves at that speed where the data are most informative.
+of x, and it moves at that speed where the data are most informative. The default rate is
+min(1, n/U)^2 per second for n equations and U unknowns.
 
 **Without x'.** When the scenario does not measure x', Algorithms A and B use a derivative
 source (``differentiator``): ``"difference"`` (backward difference, first-order low-pass with time
@@ -73,9 +74,11 @@ class SlidingModeEstimator(Estimator):
     gain : float or sequence of float, optional
         L of (36) (one value or one per unknown, in the unknown's unit per unit of
         <d Delta/d theta, sign Delta> per second). None: normalised gains (``rate``).
-    rate : float
+    rate : float, optional
         With ``gain=None``: the largest speed of an estimate, as a fraction of its range
-        (max - min) per second. Default 0.25 /s.
+        (max - min) per second. None: min(1, n/U)^2 per second for n equations and U unknowns
+        (with more unknowns than equations the instantaneous Delta cannot pin them down and
+        the estimate must average over the signals' variation, so it moves slower).
     discretization : {"implicit", "explicit", "saturated"}
     boundary_layer : float, optional
         Width of sat(Delta / boundary_layer) for ``"saturated"``, in the unit of x'. None:
@@ -89,6 +92,12 @@ class SlidingModeEstimator(Estimator):
         Low-pass time constant of ``"difference"``, seconds (0: none).
     levant_c : float, optional
         Bound on |x''| for ``"levant"`` (None: 10 times the scale of x'(0), at least 1).
+    window : float, optional
+        Seconds over which the switching function is stacked when there are more unknowns U
+        than equations n: Delta is evaluated, at the current estimate, at ceil(U/n) times
+        spread over the last `window` seconds, so the sliding surface pins every unknown
+        down. None: max(1 s, h_max / 2) when U > n, else 0 (the paper's instantaneous Delta).
+        0 always uses the instantaneous Delta. Algorithm B uses its per-equation Delta_j.
     """
 
     #: the law used by the compiled update
@@ -101,13 +110,14 @@ class SlidingModeEstimator(Estimator):
     def __init__(
         self,
         gain: float | Sequence[float] | None = None,
-        rate: float = 0.25,
+        rate: float | None = None,
         discretization: str = "implicit",
         boundary_layer: float | None = None,
         scale_memory: float | None = None,
         differentiator: str = "difference",
         filter_time: float = 0.0,
         levant_c: float | None = None,
+        window: float | None = None,
     ):
         self.gain = gain
         self.rate = rate
@@ -117,6 +127,7 @@ class SlidingModeEstimator(Estimator):
         self.differentiator = differentiator
         self.filter_time = filter_time
         self.levant_c = levant_c
+        self.window = window
 
     @classmethod
     def _unit_test_params(cls) -> Iterable[dict[str, Any]]:
@@ -136,7 +147,7 @@ class SlidingModeEstimator(Estimator):
                 f"{self.name}: differentiator must be one of {_DIFFERENTIATORS}, "
                 f"got {self.differentiator!r}"
             )
-        if not (isinstance(self.rate, (int, float)) and self.rate > 0):
+        if self.rate is not None and not (isinstance(self.rate, (int, float)) and self.rate > 0):
             raise ValueError(f"{self.name}: rate must be > 0 (per second), got {self.rate!r}")
         if self.gain is not None:
             g = np.atleast_1d(np.asarray(self.gain, dtype=np.float64))
@@ -144,6 +155,8 @@ class SlidingModeEstimator(Estimator):
                 raise ValueError(
                     f"{self.name}: gain must be one value or {U} values >= 0, got {self.gain!r}"
                 )
+        if self.window is not None and not (self.window >= 0):
+            raise ValueError(f"{self.name}: window must be >= 0 seconds, got {self.window!r}")
         for label in ("boundary_layer", "scale_memory", "levant_c"):
             v = getattr(self, label)
             if v is not None and not (v > 0):
@@ -182,8 +195,14 @@ class SlidingModeEstimator(Estimator):
             sig = m["input"]
             sines = max(sines, sig.amplitude.shape[1])
             jumps = max(jumps, sig.jump_t.shape[1])
-        self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps)
-        M = core.history_length(sc)
+        samples = max(1, -(-U // n))
+        window = self.window if self.window is not None else (max(1.0, sc.h_max / 2) if U > n else 0.0)
+        if samples == 1 or window <= 0.0 or self._law == kern.LAW_B:
+            samples, window = 1, 0.0
+        self._samples = samples
+        self._spacing = max(1, int(round(window / ((samples - 1) * dt)))) if samples > 1 else 1
+        M = core.history_length(sc) + (samples - 1) * self._spacing
+        self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps, history=M)
         self._hist = np.zeros((N, M, 5, n))
         self._kstep = np.zeros(N, dtype=np.int64)
         width = p * (1 + 3 * sines + 2 * jumps)
@@ -196,7 +215,8 @@ class SlidingModeEstimator(Estimator):
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
         self._high = np.asarray(models[0]["high"], dtype=np.float64)
         if self.gain is None:
-            self._gain = self.rate * (self._high - self._low)
+            rate = self.rate if self.rate is not None else min(1.0, n / U) ** 2
+            self._gain = rate * (self._high - self._low)
             self._auto = True
         else:
             self._gain = np.broadcast_to(np.asarray(self.gain, dtype=np.float64), (U,)).copy()
@@ -263,7 +283,7 @@ class SlidingModeEstimator(Estimator):
             x, xd, self._hist, self._kstep, self._sigs, self._pi, self._pf, self._theta,
             self._theta_rows, self._gain, self._auto, self._gscale, self._decay, self._law,
             self._disc, self._eps, self._low, self._high, self._row_cols, self._x0, self._dt,
-            self._work, self._delta,
+            self._work, self._delta, self._samples, self._spacing,
         )
         if bad >= 0:
             key = "x" if not np.isfinite(x[bad]).all() else "xdot"

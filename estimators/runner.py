@@ -1,0 +1,194 @@
+"""Run an estimator on a scenario: one vector env, one batched estimator, any number of seeds.
+
+The loop is the policy loop of the design::
+
+    obs, info = env.reset(seed=s)
+    estimate = est.reset(info["model"], seed=s)
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(estimate)
+        estimate = est(obs)
+
+`run_batch` records, for every step k = 1..S, the time t_k, the estimate est(obs_k) made from
+the observation at t_k, the truth at t_k, the residual the env reports and the reward.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from delay_env import DelayIdVectorEnv
+from delay_env.env import resolve_scenario
+from delay_env.scenario_types import Scenario
+
+from . import metrics
+from .base import Estimator, make
+
+__all__ = ["EpisodeBatch", "run_batch"]
+
+
+@dataclass(eq=False)
+class EpisodeBatch:
+    """The record of N episodes run together.
+
+    Attributes
+    ----------
+    times : ndarray, shape (S,)
+    estimates, truths : ndarray, shape (S, N, U)
+    residuals : ndarray, shape (S, N, n)
+        The env's Delta(t_k, estimate held over the step).
+    rewards : ndarray, shape (S, N)
+    diverged : ndarray, shape (N,) of bool
+    estimator_seconds : float
+        Wall time spent inside the estimator.
+    """
+
+    scenario: Scenario
+    estimator: str
+    params: dict[str, Any]
+    seeds: list[int]
+    unknowns: tuple[str, ...]
+    low: np.ndarray
+    high: np.ndarray
+    times: np.ndarray
+    estimates: np.ndarray
+    truths: np.ndarray
+    residuals: np.ndarray
+    rewards: np.ndarray
+    diverged: np.ndarray
+    estimator_seconds: float
+    files: list[str] = field(default_factory=list)
+
+    @property
+    def num_envs(self) -> int:
+        return len(self.seeds)
+
+    def t_converged(self) -> np.ndarray:
+        """Per episode (N,), NaN when never (see `metrics.t_converged`)."""
+        return metrics.t_converged(self.times, self.estimates, self.truths, self.low, self.high)
+
+    def final_error(self) -> np.ndarray:
+        """(N, U) absolute errors at the end."""
+        return metrics.final_error(self.estimates, self.truths)
+
+    def iae(self) -> np.ndarray:
+        return metrics.iae(self.times, self.estimates, self.truths, self.low, self.high)
+
+    def chattering(self) -> np.ndarray:
+        """(N, U) std of the estimate over the last 20% of the episode."""
+        return metrics.chattering(self.estimates)
+
+    @property
+    def steps_per_second(self) -> float:
+        """Estimator throughput in sub-env steps per second."""
+        total = self.times.size * self.num_envs
+        return total / self.estimator_seconds if self.estimator_seconds > 0 else float("inf")
+
+
+def run_batch(
+    scenario,
+    estimator: Estimator | str,
+    seeds: Sequence[int] | int = (0,),
+    *,
+    params: dict[str, Any] | None = None,
+    guess: dict[str, float] | None = None,
+    method: str = "rk4",
+    log_dir=None,
+    log_formats: Sequence[str] = ("rrd", "mcap"),
+    progress: bool = False,
+) -> EpisodeBatch:
+    """Run `estimator` on `scenario` for every seed at once (one vector env, one estimator).
+
+    Parameters
+    ----------
+    scenario : Scenario, str, path or dict
+    estimator : Estimator or str
+        An estimator, or a registered name built with `params`.
+    seeds : int or sequence of int
+        An int n means seeds 0..n-1.
+    guess : dict, optional
+        Initial guesses overriding the file's (``reset(options={"guess": ...})``).
+    log_dir : path, optional
+        Write one .rrd and one .mcap file per episode there.
+    progress : bool
+        Show a progress bar.
+    """
+    sc = resolve_scenario(scenario)
+    est = make(estimator, **(params or {})) if isinstance(estimator, str) else estimator
+    seeds = list(range(seeds)) if isinstance(seeds, (int, np.integer)) else [int(s) for s in seeds]
+    N = len(seeds)
+    venv = DelayIdVectorEnv(N, sc, method=method)
+    files: list[str] = []
+    logger = None
+    if log_dir is not None:
+        from logging_tools import VectorEpisodeLogger
+
+        logger = venv = VectorEpisodeLogger(
+            venv, log_dir, formats=tuple(log_formats), estimator=est.name,
+            estimator_params=est.get_params(),
+        )
+    S = sc.n_steps
+    U, n = sc.action_size, sc.states
+    times = np.empty(S)
+    estimates = np.empty((S, N, U))
+    truths = np.empty((S, N, U))
+    residuals = np.empty((S, N, n))
+    rewards = np.empty((S, N))
+    diverged = np.zeros(N, dtype=bool)
+    alive = np.ones(N, dtype=bool)
+    obs, infos = venv.reset(seed=seeds, options={"guess": guess} if guess else None)
+    clock = _time.perf_counter
+    t0 = clock()
+    action = est.reset(list(infos["model"]), seed=seeds[0])
+    spent = clock() - t0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=S, desc=f"{sc.name} / {est.name}", unit="step", leave=False)
+    last_action = action
+    last_obs = {key: value.copy() for key, value in obs.items()}
+    for k in range(S):
+        obs, reward, terminated, truncated, infos = venv.step(action)
+        # a diverged sub-env is frozen: the estimator keeps seeing its last finite observation
+        dead = ~alive | terminated
+        if dead.any():
+            obs = {key: np.where(dead.reshape(-1, *[1] * (v.ndim - 1)), last_obs[key], v)
+                   for key, v in obs.items()}
+            diverged |= terminated
+            alive &= ~terminated
+        last_obs = obs
+        t0 = clock()
+        action = est(obs)
+        spent += clock() - t0
+        action = np.where(alive[:, None], action, last_action)
+        last_action = action
+        times[k] = (k + 1) * sc.dt
+        estimates[k] = action
+        truths[k] = infos["truth"]
+        residuals[k] = infos["residual"]
+        rewards[k] = np.where(alive | terminated, reward, 0.0)
+        if bar is not None:
+            bar.update(1)
+        if not alive.any():
+            times[k + 1 :] = np.arange(k + 2, S + 1) * sc.dt
+            estimates[k + 1 :] = action
+            truths[k + 1 :] = truths[k]
+            residuals[k + 1 :] = np.nan
+            rewards[k + 1 :] = 0.0
+            break
+    if bar is not None:
+        bar.close()
+    if logger is not None:
+        logger.close()
+        files = [str(f) for f in getattr(logger, "files", [])]
+    space = venv.single_action_space if logger is None else logger.env.single_action_space
+    return EpisodeBatch(
+        scenario=sc, estimator=est.name, params=est.get_params(), seeds=seeds,
+        unknowns=sc.unknown_names, low=space.low.copy(), high=space.high.copy(), times=times,
+        estimates=estimates, truths=truths, residuals=residuals, rewards=rewards,
+        diverged=diverged, estimator_seconds=spent, files=files,
+    )
