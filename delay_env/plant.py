@@ -37,7 +37,7 @@ def input_capacity(scenario: Scenario) -> tuple[int, int]:
         return 0, 1
     if spec.kind == "piecewise_constant":
         span = scenario.duration + scenario.h_max
-        return 0, int(math.ceil(span / (0.5 * spec.hold))) + 2
+        return 0, int(math.ceil(span / (0.5 * spec.hold))) + 6
     return 0, 0
 
 
@@ -118,13 +118,22 @@ class Plant:
         The core validates theta (finite, within bounds) before changing anything; the output's
         code column says which sub-env and column failed."""
         mask = self._all if mask is None else mask
+        saved = None
         if self.noise_std > 0:
             block = self.noise.shape[1]
             due = np.flatnonzero(((self.kstep + 1) % block == 0) & mask)
-            for i in due:
-                self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
-        return core.step_envs(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
-                              self.noise, self._method_code, self.work)
+            if due.size:
+                # a rejected action must leave everything as it was, generators included
+                saved = [(i, rngs[i].bit_generator.state, self.noise[i].copy()) for i in due]
+                for i in due:
+                    self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
+        out = core.step_envs(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
+                             self.noise, self._method_code, self.work)
+        if saved is not None and (out[:, self.layout.code] != 0.0).any():
+            for i, state, block_values in saved:
+                rngs[i].bit_generator.state = state
+                self.noise[i] = block_values
+        return out
 
     # -- state ---------------------------------------------------------------------------
     def state(self, i: int = 0) -> np.ndarray:

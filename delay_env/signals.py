@@ -156,11 +156,12 @@ def realise_input(
     elif kind == "piecewise_constant":
         scale = _per_channel(spec.amplitude, p)
         hold = float(spec.hold)
-        count = int(np.ceil((t_end - t_start) / (0.5 * hold))) + 2
+        count = int(np.ceil((t_end - t_start) / (0.5 * hold))) + 6
         times, levels = [], []
         for m in range(p):
             gaps = rng.uniform(0.5 * hold, 1.5 * hold, size=count)
-            t = t_start - hold + np.cumsum(gaps)
+            # the first jump falls at or before t_start - 0.5 hold: a random level everywhere
+            t = t_start - 2.0 * hold + np.cumsum(gaps)
             t = t[t <= t_end + hold]
             t = np.unique(np.round(t / dt) * dt)
             times.append(t)
