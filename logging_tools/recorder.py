@@ -79,6 +79,8 @@ class EpisodeRecorder:
                 else:
                     stream = os.fdopen(descriptor, "wb", buffering=1 << 20)
                     self._writers.append(McapEpisodeWriter(stream, path, capacity=flush_every))
+            # The .rrd first: rerun encodes on its own threads while the MCAP chunk is built.
+            self._writers.sort(key=lambda writer: not isinstance(writer, RrdEpisodeWriter))
         except Exception as error:
             for writer in self._writers:
                 try:
@@ -119,7 +121,8 @@ class EpisodeRecorder:
             Series values in layout order (the time series excluded).
         """
         if len(time):
-            self._call("write_block", time, steps, columns)
+            self._call("write_block", time, steps, columns)  # the .rrd first: it encodes in the background
+            self._call("wait")
 
     def finish(self, meta: Mapping[str, Any], end: Mapping[str, Any]) -> None:
         """Write the end-of-episode metadata and close every file. Idempotent.

@@ -147,7 +147,10 @@ class RrdEpisodeWriter:
     def write_block(
         self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
     ) -> None:
-        """Send ``k`` steps of every series as columns, then wait until they reach the file.
+        """Send ``k`` steps of every series as columns and start writing them to the file.
+
+        The encoding runs on rerun's own threads; :meth:`wait` blocks until the data is in the
+        file, so other work (the MCAP chunk) can be done in between.
 
         Parameters
         ----------
@@ -166,6 +169,10 @@ class RrdEpisodeWriter:
         send(entity_path(TIME_SERIES), indexes=indexes, columns=rr.Scalars.columns(scalars=time))
         for name, values in columns:
             send(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+        self._recording.flush(timeout_sec=0)
+
+    def wait(self) -> None:
+        """Block until everything sent so far is written to the file."""
         self._recording.flush()
 
     def finish(self) -> None:

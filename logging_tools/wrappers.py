@@ -54,6 +54,7 @@ from .series import TIME_SERIES, SeriesSpec, info_items, is_numeric, layout_to_j
 DEFAULT_FLUSH_EVERY = 4096
 
 _TIME_SPEC = SeriesSpec(TIME_SERIES, (), "float64", ("time",))
+_NAN = float("nan")
 
 # Loggers whose episodes are still open, closed at interpreter exit. This module imports rerun
 # (through the recorder) before registering, so this hook runs before rerun's own shutdown.
@@ -403,6 +404,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._initial_observation: Any = None
         self._unknowns: list[str] | None = None
         self._info_targets: list[tuple[_SeriesBuffer, str]] = []
+        self._episode_begun = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Finish the open episode (if any), reset the env and open the next episode's files."""
@@ -419,6 +421,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._episode_count += 1
         self._open.episodes[0] = self._open_episode(stem, meta)
         self._open.row = 0
+        self._episode_begun = False
         self._initial_observation = observation
         return observation, info
 
@@ -435,26 +438,23 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             return observation, reward, terminated, truncated, info
         row = open_episodes.row
         try:
-            if not episode.recorder.begun:
-                if open_episodes.layout is None:
-                    self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
-                self._begin(episode, self._initial_observation)
+            if not self._episode_begun:
+                self._begin_single(observation, action, reward, info)
+            # The hot path: one view assignment per array (see _SeriesBuffer).
             if self._observation_is_dict:
-                for buffer, key in self._observation_targets:
-                    buffer.rows[row][...] = observation[key]
+                for rows, key in self._observation_rows:
+                    rows[row][...] = observation[key]
             else:
                 _copy_step(self._observation_targets, row, observation, True)
-            action_buffer = self._action_buffer
-            if action_buffer.rows is not None:
-                action_buffer.rows[row][...] = action
+            if self._action_rows is not None:
+                self._action_rows[row][...] = action
             else:
-                action_buffer.values[row] = action
-            self._reward_buffer.values[row] = reward
-            for buffer, key in self._info_targets:
-                if buffer.rows is not None:
-                    buffer.rows[row][...] = info.get(key, np.nan)
-                else:
-                    buffer.values[row] = info.get(key, np.nan)
+                self._action_buffer.values[row] = action
+            self._reward_values[row] = reward
+            for rows, key in self._info_rows:
+                rows[row][...] = info.get(key, _NAN)
+            for values, key in self._info_scalars:
+                values[row] = info.get(key, _NAN)
         except Exception as error:
             open_episodes.close_all("exception in logger")
             raise LoggingError(f"step {episode.steps_done + row + 1} of {episode.meta['name']} cannot be logged: {error}") from error
@@ -468,7 +468,23 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             episode.final_info = json_safe({key: value for key, value in info.items() if is_numeric(value)})
             open_episodes.finish(None, "episode end", terminated=bool(terminated), truncated=bool(truncated))
             open_episodes.row = 0
+            self._episode_begun = False
         return observation, reward, terminated, truncated, info
+
+    def _begin_single(self, observation: Any, action: Any, reward: Any, info: Mapping[str, Any]) -> None:
+        """First step of an episode: describe the series (first episode only), start the files."""
+        if self._open.layout is None:
+            self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
+            self._observation_rows = [
+                (buffer.rows if buffer.rows is not None else buffer.values, key)
+                for buffer, key in self._observation_targets
+            ]
+            self._action_rows = self._action_buffer.rows
+            self._reward_values = self._reward_buffer.values
+            self._info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if buffer.rows is not None]
+            self._info_scalars = [(buffer.values, key) for buffer, key in self._info_targets if buffer.rows is None]
+        self._begin(self._open.episodes[0], self._initial_observation)
+        self._episode_begun = True
 
     def close(self) -> None:
         """Finish the open episode's files, then close the env."""
