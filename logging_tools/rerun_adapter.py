@@ -96,6 +96,67 @@ def entity_path(series_name: str) -> str:
     return "/" + series_name
 
 
+class _RecordingThreads:
+    """Frees the native threads of finished recordings.
+
+    In rerun-sdk 0.41 a ``RecordingStream`` keeps two native threads alive after ``disconnect()``
+    and after the Python object is gone, until a sweep of orphaned recordings runs. The sweep
+    flushes every open recording (about 0.2 ms each), so it runs once per batch of finished
+    recordings: when their number reaches a quarter of the open ones (at least 8).
+    """
+
+    open = 0
+    finished_since_sweep = 0
+
+    @classmethod
+    def opened(cls) -> None:
+        cls.open += 1
+
+    @classmethod
+    def finished(cls) -> None:
+        cls.open -= 1
+        cls.finished_since_sweep += 1
+        if cls.finished_since_sweep >= max(8, cls.open // 4):
+            cls.sweep()
+
+    @classmethod
+    def sweep(cls) -> None:
+        cls.finished_since_sweep = 0
+        cleanup = getattr(rr.bindings, "flush_and_cleanup_orphaned_recordings", None)
+        if cleanup is not None:
+            cleanup()
+
+
+def _send_blueprint(recording: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
+    """Send ``blueprint`` as the recording's default, then close the blueprint's own stream.
+
+    ``RecordingStream.send_blueprint`` builds the blueprint in a temporary stream that it never
+    disconnects, which leaves two native threads behind per call (rerun-sdk 0.41). This does the
+    same steps and disconnects that stream; on any other rerun version it falls back to the
+    public call.
+    """
+    try:
+        from rerun.recording_stream import RecordingStream
+
+        stream = RecordingStream._from_native(
+            rr.bindings.new_blueprint(
+                application_id=APPLICATION_ID, make_default=False, make_thread_default=False, default_enabled=True
+            )
+        )
+        stream.set_time("blueprint", sequence=0)
+        blueprint.to_blueprint()._log_to_stream(stream)
+        memory = stream.memory_recording()
+        rr.bindings.send_blueprint(memory.storage, True, True, recording=recording.to_native())
+    except (AttributeError, ImportError, TypeError):
+        recording.send_blueprint(blueprint, make_active=True, make_default=True)
+        return
+    stream.flush()
+    stream.disconnect()
+    del stream, memory
+    _RecordingThreads.opened()
+    _RecordingThreads.finished()
+
+
 class RrdEpisodeWriter:
     """Streams one episode into one ``.rrd`` file through its own ``RecordingStream``.
 
@@ -122,6 +183,7 @@ class RrdEpisodeWriter:
         self._recording.save(str(self.path))
         self._recording.send_recording_name(recording_name)
         self._closed = False
+        _RecordingThreads.opened()
 
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
@@ -133,7 +195,7 @@ class RrdEpisodeWriter:
                 entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True
             )
         self.write_meta(meta)
-        self._recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
+        _send_blueprint(self._recording, build_blueprint(layout, meta))
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Log (or replace) the static metadata document and its JSON form."""
@@ -180,8 +242,12 @@ class RrdEpisodeWriter:
         if self._closed:
             return
         self._closed = True
-        self._recording.flush()
-        self._recording.disconnect()
+        try:
+            self._recording.flush()
+            self._recording.disconnect()
+        finally:
+            self._recording = None  # the last reference: lets the sweep free its threads
+            _RecordingThreads.finished()
 
 
 def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rrb.Blueprint:

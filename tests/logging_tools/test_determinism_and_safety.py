@@ -139,3 +139,17 @@ def test_an_unfinished_file_is_refused_unless_asked(tmp_path):
         read_episode(env.files[0])
     assert read_episode(env.files[0], allow_incomplete=True).num_steps == 16
     env.close()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="counts threads through /proc")
+def test_finished_episodes_leave_no_threads_behind(tmp_path):
+    def thread_count() -> int:
+        return len(list(Path("/proc/self/task").iterdir()))
+
+    env = EpisodeLogger(ToyDelayEnv(episode_steps=3), tmp_path)
+    run_logged_episode(env, seed=0)
+    before = thread_count()
+    for seed in range(1, 41):
+        run_logged_episode(env, seed=seed)
+    env.close()
+    assert thread_count() <= before + 16  # two per finished recording would be 80
