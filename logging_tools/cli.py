@@ -31,6 +31,7 @@ import numpy as np
 from .conversion import convert, recover
 from .episode import detect_format, episode_from_columns, read_columns
 from .errors import LoggingError
+from .mcap_format import check_mcap_summary
 from .rerun_adapter import verify_rrd, viewer_command
 
 EXIT_OK = 0
@@ -117,6 +118,10 @@ def _verify_one(path: Path) -> str | None:
         ok, message = verify_rrd(path)
         if not ok:
             return f"rerun rrd verify: {message}"
+    else:
+        problem = check_mcap_summary(path)
+        if problem:
+            return problem
     return None
 
 

@@ -628,3 +628,29 @@ def _message_class(schema_data: bytes) -> Any:
     for file in descriptor_set.file:
         pool.Add(file)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(SCHEMA_NAME))
+
+
+def check_mcap_summary(path: Path) -> str | None:
+    """Check an MCAP file with the ``mcap`` package's indexed reader.
+
+    Returns
+    -------
+    str or None
+        What is wrong (no summary, message counts that disagree with the statistics, a chunk
+        that fails to decode), or None when the file is sound.
+    """
+    import mcap.reader
+    from mcap.exceptions import McapError
+
+    try:
+        with open(path, "rb") as stream:
+            reader = mcap.reader.make_reader(stream)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return "the MCAP summary (or its statistics) is missing"
+            count = sum(1 for _ in reader.iter_messages(log_time_order=False))
+    except (McapError, ValueError, struct.error) as error:
+        return f"the mcap library cannot read it: {error}"
+    if count != summary.statistics.message_count:
+        return f"{count} messages, the statistics say {summary.statistics.message_count}"
+    return None

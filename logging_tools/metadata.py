@@ -12,6 +12,7 @@ directly (file names, MCAP attachment, plot labels, time axis).
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import inspect
 import math
@@ -166,15 +167,20 @@ def estimator_record(estimator: Any, estimator_params: Mapping[str, Any] | None)
     return name, json_safe(params)
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of Python and of :data:`VERSIONED_PACKAGES` (``"not installed"`` when absent)."""
-    versions = {"python": platform.python_version()}
+@functools.cache
+def _installed_versions() -> tuple[tuple[str, str], ...]:
+    versions = [("python", platform.python_version())]
     for package in VERSIONED_PACKAGES:
         try:
-            versions[package] = importlib.metadata.version(package)
+            versions.append((package, importlib.metadata.version(package)))
         except importlib.metadata.PackageNotFoundError:
-            versions[package] = "not installed"
-    return versions
+            versions.append((package, "not installed"))
+    return tuple(versions)
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and of :data:`VERSIONED_PACKAGES` (``"not installed"`` when absent)."""
+    return dict(_installed_versions())
 
 
 def episode_stem(

@@ -58,6 +58,9 @@ _RRD_FILE_HEADER_LENGTH = 12
 _RRD_MESSAGE_HEADER = struct.Struct("<QQ")  # (kind, payload length)
 _RRD_KIND_END = 0
 
+#: Colour of every ``info/truth`` line, so that an estimate (in colour) stands out against it.
+TRUTH_COLOR = (200, 200, 200)
+
 #: Colours of the series' components, in order (matplotlib's tab10).
 PALETTE = (
     (31, 119, 180),
@@ -190,7 +193,10 @@ class RrdEpisodeWriter:
         for spec in layout:
             if spec.name == TIME_SERIES:
                 continue
-            colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
+            if spec.name == "info/truth":
+                colors = [TRUTH_COLOR] * spec.width
+            else:
+                colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
             self._recording.log(
                 entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True
             )
@@ -305,7 +311,9 @@ def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rr
     if right:
         columns.append(rrb.Vertical(*right))
     columns.append(rrb.Tabs(text_view, *other_views))
-    return rrb.Blueprint(rrb.Horizontal(*columns), collapse_panels=False)
+    return rrb.Blueprint(
+        rrb.Horizontal(*columns), rrb.TimePanel(timeline=SIM_TIME_TIMELINE), collapse_panels=False
+    )
 
 
 def metadata_markdown(meta: Mapping[str, Any]) -> str:

@@ -239,10 +239,10 @@ class _LoggerCore:
         self._finalizer.atexit = False  # _close_at_exit handles the exit, before rerun shuts down
 
     def _episode_meta(
-        self, env: Any, env_metadata: Mapping[str, Any], episode_index: int, env_index: int | None
+        self, env: Any, env_metadata: Mapping[str, Any], episode_index: int, env_index: int | None, seed: Any
     ) -> tuple[str, dict[str, Any]]:
         name = self._name_override or env_name(env, env_metadata)
-        stem = episode_stem(name, self.estimator_name, self._seed, episode_index, env_index)
+        stem = episode_stem(name, self.estimator_name, seed, episode_index, env_index)
         meta = base_metadata(
             env,
             env_metadata,
@@ -253,7 +253,7 @@ class _LoggerCore:
         dt = find_dt(env, env_metadata)
         meta.update(
             {
-                "seed": json_safe(self._seed),
+                "seed": json_safe(seed),
                 "episode_index": episode_index,
                 "env_index": env_index,
                 "dt": dt,
@@ -415,7 +415,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         env_metadata = env_log_metadata(self.env)
         if not isinstance(env_metadata, Mapping):
             env_metadata = env_metadata[0] if env_metadata else {}
-        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_count, None)
+        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_count, None, self._seed)
         self._open.dt = meta["dt"]
         self._unknowns = unknown_names(self.env, env_metadata)
         self._episode_count += 1
@@ -520,8 +520,9 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
     -----
     Files are named like :class:`EpisodeLogger`'s with the sub-env index before the episode
     index, which counts that sub-env's episodes: ``example1__algorithm_a__seed7__env3__ep1.rrd``.
-    The seed in the name is the one passed to ``reset`` (Gymnasium's vector envs seed sub-env
-    ``i`` with ``seed + i``); ``meta["env_index"]`` says which sub-env an episode ran in.
+    The seed in the name is sub-env ``i``'s entry when ``reset`` got a list of seeds, else the
+    single seed passed to ``reset`` (Gymnasium's vector envs then seed sub-env ``i`` with
+    ``seed + i``); ``meta["env_index"]`` says which sub-env an episode ran in.
     Info masks (keys starting with ``_``) are not logged.
     """
 
@@ -556,7 +557,8 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
 
     def _open_sub_episode(self, env_index: int, initial_observation: Any) -> None:
         env_metadata = self._sub_metadata(env_index)
-        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_counts[env_index], env_index)
+        seed = self._seed[env_index] if isinstance(self._seed, (list, tuple, np.ndarray)) else self._seed
+        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_counts[env_index], env_index, seed)
         self._open.dt = meta["dt"]
         self._unknowns = unknown_names(self.env, env_metadata)
         self._episode_counts[env_index] += 1
@@ -582,17 +584,6 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
         for env_index in range(self.num_envs):
             self._open_sub_episode(env_index, _sub_observation(observations, env_index))
         return observations, infos
-
-    def _seed_label(self, env_index: int) -> Any:
-        return self._seed[env_index] if isinstance(self._seed, (list, tuple)) else self._seed
-
-    def _episode_meta(self, env, env_metadata, episode_index, env_index):  # noqa: D102 - see base
-        seed = self._seed
-        self._seed = self._seed_label(env_index) if env_index is not None else seed
-        try:
-            return super()._episode_meta(env, env_metadata, episode_index, env_index)
-        finally:
-            self._seed = seed
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Step every sub-env and buffer the batch; start and finish sub-env episodes."""
