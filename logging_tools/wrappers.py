@@ -444,6 +444,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             if self._observation_is_dict:
                 for rows, key in self._observation_rows:
                     rows[row][...] = observation[key]
+                for values, key in self._observation_scalars:
+                    values[row] = observation[key]
             else:
                 _copy_step(self._observation_targets, row, observation, True)
             if self._action_rows is not None:
@@ -475,10 +477,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         """First step of an episode: describe the series (first episode only), start the files."""
         if self._open.layout is None:
             self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
-            self._observation_rows = [
-                (buffer.rows if buffer.rows is not None else buffer.values, key)
-                for buffer, key in self._observation_targets
-            ]
+            targets = self._observation_targets
+            self._observation_rows = [(buffer.rows, key) for buffer, key in targets if buffer.rows is not None]
+            self._observation_scalars = [(buffer.values, key) for buffer, key in targets if buffer.rows is None]
             self._action_rows = self._action_buffer.rows
             self._reward_values = self._reward_buffer.values
             self._info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if buffer.rows is not None]

@@ -153,3 +153,28 @@ def test_finished_episodes_leave_no_threads_behind(tmp_path):
         run_logged_episode(env, seed=seed)
     env.close()
     assert thread_count() <= before + 16  # two per finished recording would be 80
+
+
+def test_two_processes_never_write_the_same_file(tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import sys
+        sys.path[:0] = [{str(REPOSITORY_ROOT)!r}, {str(Path(__file__).parent)!r}]
+        from conftest import run_logged_episode
+        from logging_toy_envs import ToyDelayEnv
+        from logging_tools import EpisodeLogger
+        for _ in range(2):
+            env = EpisodeLogger(ToyDelayEnv(episode_steps=100), {str(tmp_path)!r}, flush_every=25)
+            run_logged_episode(env, seed=9)
+            env.close()
+        """
+    )
+    children = [subprocess.Popen([sys.executable, "-c", script]) for _ in range(2)]
+    assert [child.wait(timeout=120) for child in children] == [0, 0]
+    names = sorted(path.name for path in tmp_path.iterdir())
+    stems = ["toy__seed9__ep0"] + [f"toy__seed9__ep0-{i}" for i in range(1, 4)]
+    assert names == sorted(f"{stem}{suffix}" for stem in stems for suffix in (".mcap", ".rrd"))
+    reference = read_episode(tmp_path / "toy__seed9__ep0.mcap")
+    for path in tmp_path.iterdir():
+        episode = read_episode(path)
+        np.testing.assert_array_equal(episode.data["obs/x"], reference.data["obs/x"])
