@@ -12,7 +12,8 @@ Layout of an episode ``.rrd``:
 - timelines ``sim_time`` (a duration: simulation seconds, never the wall clock) and ``step``
   (a sequence: the number of ``step()`` calls, 1 for the first step);
 - one ``Scalars`` entity per series (``/obs/x``, ``/action``, ``/info/truth``, ...), written in
-  columns with ``send_columns``, plus ``/time`` holding simulation time as exact float64;
+  columns with ``send_columns``, plus ``/time`` holding simulation time as exact float64 (left
+  out when time is the observation's ``t``: ``/obs/t`` holds the same values);
 - static ``SeriesLines`` (names and colours) per entity;
 - static ``/meta``: a ``TextDocument`` (markdown, for people) and the component
   ``episode_json`` (the metadata as JSON, for :func:`logging_tools.read_episode`);
@@ -186,10 +187,12 @@ class RrdEpisodeWriter:
         self._recording.save(str(self.path))
         self._recording.send_recording_name(recording_name)
         self._closed = False
+        self._send_time = True
         _RecordingThreads.opened()
 
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
+        self._send_time = meta.get("time_source") != "obs/t"
         for spec in layout:
             if spec.name == TIME_SERIES:
                 continue
@@ -234,7 +237,8 @@ class RrdEpisodeWriter:
             rr.TimeColumn(STEP_TIMELINE, sequence=steps),
         ]
         send = self._recording.send_columns
-        send(entity_path(TIME_SERIES), indexes=indexes, columns=rr.Scalars.columns(scalars=time))
+        if self._send_time:
+            send(entity_path(TIME_SERIES), indexes=indexes, columns=rr.Scalars.columns(scalars=time))
         for name, values in columns:
             send(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
         self._recording.flush(timeout_sec=0)
@@ -402,13 +406,15 @@ def read_rrd_columns(path: Path) -> RawColumns:
         for name, parts in per_series.items()
     }
     steps, values = align_series(merged)
-    time_values = values.pop(TIME_SERIES, None)
-    time = time_values[:, 0] if time_values is not None else steps.astype(np.float64)
     meta: dict[str, Any] = {}
     if latest_meta is not None:
         meta = json.loads(latest_meta[1])
     else:
         meta = meta_from_metadata_records({name: record for name, (_, record) in mcap_metadata.items()})
+    time_values = values.pop(TIME_SERIES, None)
+    if time_values is None and meta.get("time_source") == "obs/t" and "obs/t" in values:
+        time_values = values["obs/t"]
+    time = time_values[:, 0].copy() if time_values is not None else steps.astype(np.float64)
     return RawColumns(steps=steps, time=time, values=values, meta=meta, complete=complete)
 
 
