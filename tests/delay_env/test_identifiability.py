@@ -386,3 +386,19 @@ def test_check_runs_on_any_valid_scenario(data):
     assert all(0.0 <= a < b <= rep.horizon for a, b in rep.singular_spans)
     json.dumps(rep.to_dict(), allow_nan=False)
     assert rep.format()
+
+
+@pytest.mark.parametrize("name", ["example2", "example3"])
+def test_term_evaluation_agrees_with_the_core(name):
+    # f_j, g_j (33), (35) are evaluated here from Trajectory.at and the input; the core's
+    # d f / d h_j = -g_j (Trajectory.rhs) and f = sum of the terms must agree with them
+    from delay_env.identifiability import _terms_along, _unknown_delays
+
+    tr = simulate(load_scenario(name), seed=1)
+    steps = np.arange(0, tr.t.size, 37)
+    terms, _, g = _terms_along(tr, tr.t[steps])
+    f, jac = tr.rhs(tr.truth[0], steps)
+    np.testing.assert_allclose(terms.sum(axis=0), f, rtol=1e-12, atol=1e-12)
+    names = tr.scenario.unknown_names
+    for j, d in enumerate(_unknown_delays(tr.scenario)):
+        np.testing.assert_allclose(g[j], -jac[:, :, names.index(d)], rtol=1e-12, atol=1e-12)
