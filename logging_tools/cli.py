@@ -6,7 +6,7 @@
     delay-logs verify FILE...            finished, readable, time strictly increasing (and
                                          ``rerun rrd verify`` for .rrd files)
     delay-logs convert FILE [-o OUT]     .mcap -> .rrd or .rrd -> .mcap
-    delay-logs view FILE... [--web] [--dry-run]
+    delay-logs view FILE... [--web] [--dry-run] [--bind ADDRESS]
                                          open the files in the Rerun viewer; the web viewer when
                                          there is no display (``--dry-run`` prints the command)
     delay-logs recover FILE [-o OUT]     finish what a killed process left (FILE.recovered.rrd)
@@ -59,10 +59,16 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("files", type=Path, nargs="+")
     view.add_argument("--web", action="store_true", help="serve the web viewer even with a display")
     view.add_argument("--dry-run", action="store_true", help="print the viewer command instead of running it")
+    view.add_argument("--bind", metavar="ADDRESS", help="address the web viewer listens on (rerun's default: 0.0.0.0)")
     recovery = commands.add_parser("recover", help="finish a file left by a killed process")
     recovery.add_argument("file", type=Path)
     recovery.add_argument("-o", "--output", type=Path, help="output file (default: FILE.recovered.EXT)")
     return parser
+
+
+#: Metadata left out of ``info``'s output: long, and shown by ``view`` (the scenario text) or
+#: already summarised (the series).
+_LONG_META_KEYS = ("scenario_source", "series", "initial_observation", "env_metadata")
 
 
 def _summary(path: Path) -> dict:
@@ -79,7 +85,7 @@ def _summary(path: Path) -> dict:
         "end_time": float(time[-1]) if len(time) else None,
         "duration": float(time[-1] - time[0]) if len(time) else 0.0,
         "series": {name: list(values.shape[1:]) for name, values in episode.data.items()},
-        "meta": {key: value for key, value in meta.items() if key not in ("scenario_source", "series", "initial_observation")},
+        "meta": {key: value for key, value in meta.items() if key not in _LONG_META_KEYS},
     }
 
 
@@ -155,6 +161,8 @@ def _view(arguments: argparse.Namespace) -> int:
         detect_format(path)  # missing or not a log file: exit 2 before spawning anything
     web = arguments.web or not has_display()
     command = viewer_command(arguments.files, web=web)
+    if web and arguments.bind:
+        command += ["--bind", arguments.bind]
     if arguments.dry_run:
         print(shlex.join(command))
         return EXIT_OK

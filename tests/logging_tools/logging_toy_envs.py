@@ -9,6 +9,8 @@ Both are deterministic given the seed and provide the ``log_metadata()`` hook.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 
@@ -138,3 +140,27 @@ def register_toy_env() -> str:
     if env_id not in gym.registry:
         gym.register(env_id, entry_point=ToyDelayEnv, kwargs={"dt": 0.01, "episode_steps": 50})
     return env_id
+
+
+REPOSITORY_ROOT = Path(__file__).resolve().parents[2]
+
+
+def constant_policy(step_index: int) -> np.ndarray:
+    """A deterministic 'estimate' that moves towards the truth, shape (2,)."""
+    return TRUTH + 0.5 * np.exp(-0.05 * step_index) * np.array([1.0, -1.0])
+
+
+def run_logged_episode(env, seed: int, max_steps: int = 10_000) -> dict:
+    """Run one episode and return what the env gave, stacked: the expected log content."""
+    observation, _ = env.reset(seed=seed)
+    record = {"obs": [], "action": [], "reward": [], "info": [], "initial": observation}
+    for step_index in range(max_steps):
+        action = constant_policy(step_index)
+        observation, reward, terminated, truncated, info = env.step(action)
+        record["obs"].append(observation)
+        record["action"].append(action)
+        record["reward"].append(reward)
+        record["info"].append(info)
+        if terminated or truncated:
+            break
+    return record

@@ -8,8 +8,7 @@ import gymnasium as gym
 import mcap.reader
 import numpy as np
 import pytest
-from conftest import run_logged_episode
-from logging_toy_envs import SCENARIO_SOURCE, ToyDelayEnv, register_toy_env
+from logging_toy_envs import SCENARIO_SOURCE, ToyDelayEnv, register_toy_env, run_logged_episode
 from mcap_protobuf.decoder import DecoderFactory
 
 from logging_tools import EpisodeLogger, read_episode

@@ -8,8 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPOSITORY_ROOT, run_logged_episode
-from logging_toy_envs import ToyDelayEnv
+from logging_toy_envs import REPOSITORY_ROOT, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, read_episode
 from logging_tools.cli import main

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPOSITORY_ROOT, constant_policy
-from logging_toy_envs import ToyDelayEnv
+from logging_toy_envs import REPOSITORY_ROOT, ToyDelayEnv, constant_policy
 
 from logging_tools import read_episode
 from logging_tools.cli import main
@@ -23,8 +22,7 @@ FLUSH_EVERY = 100
 CHILD = """
 import sys
 sys.path[:0] = [{root!r}, {tests!r}]
-from conftest import constant_policy
-from logging_toy_envs import ToyDelayEnv
+from logging_toy_envs import ToyDelayEnv, constant_policy
 from logging_tools import EpisodeLogger
 env = EpisodeLogger(ToyDelayEnv(episode_steps=10**9), {log_dir!r}, flush_every={flush_every})
 env.reset(seed=5)

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPOSITORY_ROOT, run_logged_episode
-from logging_toy_envs import FailingToyEnv, ToyDelayEnv
+from logging_toy_envs import FailingToyEnv, REPOSITORY_ROOT, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, LoggingError, read_episode
 from logging_tools.errors import IncompleteLogError
@@ -160,8 +159,7 @@ def test_two_processes_never_write_the_same_file(tmp_path):
         f"""
         import sys
         sys.path[:0] = [{str(REPOSITORY_ROOT)!r}, {str(Path(__file__).parent)!r}]
-        from conftest import run_logged_episode
-        from logging_toy_envs import ToyDelayEnv
+        from logging_toy_envs import ToyDelayEnv, run_logged_episode
         from logging_tools import EpisodeLogger
         for _ in range(2):
             env = EpisodeLogger(ToyDelayEnv(episode_steps=100), {str(tmp_path)!r}, flush_every=25)
