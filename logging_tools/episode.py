@@ -76,6 +76,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
             head = stream.read(len(MCAP_MAGIC))
     except OSError as error:
         raise LoggingError(f"cannot read {file_path}: {error.strerror or error}") from error
+    if not head:
+        raise NotALogFileError(f"{file_path} is empty (its writer stopped before writing anything)")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if head.startswith(RRD_MAGIC):

@@ -432,10 +432,49 @@ class McapEpisodeWriter:
 
 @dataclass
 class _ChannelMessages:
+    """A channel's message payloads as read: blocks of equal-length payloads, shape (m, length),
+    from regular chunks, or single payloads."""
+
     topic: str
     schema_id: int
-    payloads: list[bytes]
-    steps: list[int]
+    blocks: list[np.ndarray | memoryview]
+
+
+def _regular_chunk_payloads(records: memoryview) -> list[tuple[int, np.ndarray]] | None:
+    """The payloads of a chunk written by :class:`McapEpisodeWriter`, without a loop per message.
+
+    Such a chunk is a repetition of one row: one message record per channel, with the same
+    lengths and channel ids in every row. Returns ``(channel id, payloads of shape (rows,
+    length))`` per channel, or None for any other chunk.
+    """
+    size = len(records)
+    layout = []
+    seen = set()
+    offset = 0
+    while offset + _RECORD_HEADER.size + 2 <= size:
+        opcode, length = _RECORD_HEADER.unpack_from(records, offset)
+        if opcode != Opcode.MESSAGE or length < _MESSAGE_FIXED_LENGTH:
+            return None
+        (channel_id,) = struct.unpack_from("<H", records, offset + _RECORD_HEADER.size)
+        if channel_id in seen:
+            break
+        seen.add(channel_id)
+        layout.append((offset, length, channel_id))
+        offset += _RECORD_HEADER.size + length
+    period = offset
+    if period == 0 or size % period:
+        return None
+    rows = np.frombuffer(records, np.uint8).reshape(size // period, period)
+    header_length = _RECORD_HEADER.size + 2  # opcode, length, channel id
+    for record_offset, _, _ in layout:
+        headers = rows[:, record_offset : record_offset + header_length]
+        if not (headers == headers[0]).all():
+            return None
+    payload_start = _RECORD_HEADER.size + _MESSAGE_FIXED_LENGTH
+    return [
+        (channel_id, rows[:, record_offset + payload_start : record_offset + _RECORD_HEADER.size + length])
+        for record_offset, length, channel_id in layout
+    ]
 
 
 def read_mcap_columns(path: Path) -> RawColumns:
@@ -479,7 +518,7 @@ def read_mcap_columns(path: Path) -> RawColumns:
         elif opcode == Opcode.CHANNEL:
             channel_id, schema_id, topic_length = struct.unpack_from("<HHI", body, 0)
             topic = bytes(body[8 : 8 + topic_length]).decode()
-            channels.setdefault(channel_id, _ChannelMessages(topic, schema_id, [], []))
+            channels.setdefault(channel_id, _ChannelMessages(topic, schema_id, []))
         elif opcode == Opcode.METADATA:
             (name_length,) = struct.unpack_from("<I", body, 0)
             name = bytes(body[4 : 4 + name_length]).decode()
@@ -497,7 +536,6 @@ def read_mcap_columns(path: Path) -> RawColumns:
                 position += 4 + value_length
             metadata[name] = values
 
-    message_header = struct.Struct("<HIQQ")
     while offset + _RECORD_HEADER.size <= size:
         opcode, length = _RECORD_HEADER.unpack_from(data, offset)
         body_start = offset + _RECORD_HEADER.size
@@ -530,25 +568,29 @@ def read_mcap_columns(path: Path) -> RawColumns:
                 raise ValueError(f"unsupported chunk compression {compression!r}")
             if crc and zlib.crc32(records) != crc:
                 raise ValueError(f"chunk at byte {body_start - _RECORD_HEADER.size} fails its CRC check")
+            regular = _regular_chunk_payloads(records)
+            if regular is not None:
+                for channel_id, block in regular:
+                    if channel_id in channels:
+                        channels[channel_id].blocks.append(block)
+                continue
             inner = 0
             while inner + _RECORD_HEADER.size <= len(records):
                 inner_opcode, inner_length = _RECORD_HEADER.unpack_from(records, inner)
                 inner_body = inner + _RECORD_HEADER.size
                 if inner_opcode == Opcode.MESSAGE:
-                    channel_id, sequence, _, _ = message_header.unpack_from(records, inner_body)
+                    (channel_id,) = struct.unpack_from("<H", records, inner_body)
                     channel = channels.get(channel_id)
                     if channel is not None:
-                        channel.payloads.append(records[inner_body + message_header.size : inner_body + inner_length])
-                        channel.steps.append(sequence)
+                        channel.blocks.append(records[inner_body + _MESSAGE_FIXED_LENGTH : inner_body + inner_length])
                 else:
                     handle(inner_opcode, records[inner_body : inner_body + inner_length])
                 inner = inner_body + inner_length
         elif opcode == Opcode.MESSAGE:
-            channel_id, sequence, _, _ = message_header.unpack_from(body, 0)
+            (channel_id,) = struct.unpack_from("<H", body, 0)
             channel = channels.get(channel_id)
             if channel is not None:
-                channel.payloads.append(body[message_header.size :])
-                channel.steps.append(sequence)
+                channel.blocks.append(body[_MESSAGE_FIXED_LENGTH:])
         else:
             handle(opcode, body)
 
@@ -558,7 +600,7 @@ def read_mcap_columns(path: Path) -> RawColumns:
         schema = schemas.get(channel.schema_id)
         if schema is None or schema[0] != SCHEMA_NAME:
             continue
-        steps, times, values = _decode_series(channel.payloads, schema[2])
+        steps, times, values = _decode_series(channel.blocks, schema[2])
         per_series[channel.topic.lstrip("/")] = (steps, values)
         if time_parts is None:
             time_parts = (steps, times.reshape(-1, 1))
@@ -572,54 +614,76 @@ def read_mcap_columns(path: Path) -> RawColumns:
     )
 
 
-def _decode_series(payloads: Sequence[memoryview], schema_data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _decode_series(
+    blocks: Sequence[np.ndarray | memoryview], schema_data: bytes
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Decode ``delay_id.Series`` payloads into (steps (m,), t (m,), values (m, width)).
 
     Payloads in the writer's fixed layout are decoded with numpy in one go; anything else
     (another protobuf writer's field order, varints, ...) goes through protobuf itself.
+
+    Parameters
+    ----------
+    blocks : sequence of numpy.ndarray of uint8, shape (rows, length), or memoryview
+        Payloads, in file order.
+    schema_data : bytes
+        The channel's schema (a serialised ``FileDescriptorSet``), for the general case.
     """
-    count = len(payloads)
-    if count == 0:
+    if not blocks:
         return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0))
-    length = len(payloads[0])
-    if all(len(payload) == length for payload in payloads) and length >= 18:
-        width_bytes = length - 18
-        prefix = b""
-        if width_bytes:
-            # key byte, varint length, values
-            for varint_length in (1, 2, 3):
-                if (width_bytes - 1 - varint_length) % 8 == 0:
-                    width = (width_bytes - 1 - varint_length) // 8
-                    if len(_varint(8 * width)) == varint_length:
-                        prefix = bytes([_KEY_VALUES]) + _varint(8 * width)
-                        break
-            else:
-                width = -1
+    lengths = {block.shape[1] if isinstance(block, np.ndarray) else len(block) for block in blocks}
+    if len(lengths) == 1:
+        length = lengths.pop()
+        rows = np.concatenate(
+            [block if isinstance(block, np.ndarray) else np.frombuffer(block, np.uint8).reshape(1, -1) for block in blocks]
+        )
+        decoded = _decode_fixed_layout(np.ascontiguousarray(rows), length)
+        if decoded is not None:
+            return decoded
+    payloads: list[bytes] = []
+    for block in blocks:
+        if isinstance(block, np.ndarray):
+            payloads.extend(row.tobytes() for row in block)
         else:
-            width = 0
-        if width >= 0:
-            fields: list[tuple[str, Any]] = [("key_t", "u1"), ("t", "<f8"), ("key_step", "u1"), ("step", "<u8")]
-            if width:
-                fields += [("prefix", "u1", (len(prefix),)), ("values", "<f8", (width,))]
-            dtype = np.dtype(fields)
-            rows = np.frombuffer(b"".join(payloads), dtype=dtype)
-            expected_prefix = np.frombuffer(prefix, np.uint8)
-            if (
-                (rows["key_t"] == _KEY_T).all()
-                and (rows["key_step"] == _KEY_STEP).all()
-                and (not width or (rows["prefix"] == expected_prefix).all())
-            ):
-                values = rows["values"].reshape(count, width) if width else np.zeros((count, 0))
-                return rows["step"].astype(np.int64), rows["t"].astype(np.float64), values.astype(np.float64)
+            payloads.append(bytes(block))
     message_class = _message_class(schema_data)
     steps, times, values = [], [], []
     for payload in payloads:
-        message = message_class.FromString(bytes(payload))
+        message = message_class.FromString(payload)
         steps.append(message.step)
         times.append(message.t)
         values.append(list(message.values))
     width = len(values[0])
+    count = len(payloads)
     return np.asarray(steps, np.int64), np.asarray(times, np.float64), np.asarray(values, np.float64).reshape(count, width)
+
+
+def _decode_fixed_layout(rows: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Decode payloads of shape (m, length) written by :class:`McapEpisodeWriter`, else None."""
+    count = len(rows)
+    if length < 18:
+        return None
+    width_bytes = length - 18
+    prefix = b""
+    width = 0
+    if width_bytes:
+        for varint_length in (1, 2, 3):  # key byte, varint byte length, 8 bytes per value
+            candidate, remainder = divmod(width_bytes - 1 - varint_length, 8)
+            if remainder == 0 and candidate > 0 and len(_varint(8 * candidate)) == varint_length:
+                width, prefix = candidate, bytes([_KEY_VALUES]) + _varint(8 * candidate)
+                break
+        else:
+            return None
+    fields: list[tuple[str, Any]] = [("key_t", "u1"), ("t", "<f8"), ("key_step", "u1"), ("step", "<u8")]
+    if width:
+        fields += [("prefix", "u1", (len(prefix),)), ("values", "<f8", (width,))]
+    decoded = rows.view(np.dtype(fields)).reshape(count)
+    if not ((decoded["key_t"] == _KEY_T).all() and (decoded["key_step"] == _KEY_STEP).all()):
+        return None
+    if width and not (decoded["prefix"] == np.frombuffer(prefix, np.uint8)).all():
+        return None
+    values = decoded["values"].reshape(count, width) if width else np.zeros((count, 0))
+    return decoded["step"].astype(np.int64), decoded["t"].astype(np.float64), values.astype(np.float64)
 
 
 def _message_class(schema_data: bytes) -> Any:

@@ -156,3 +156,27 @@ def test_time_from_dt_when_the_observation_has_no_t(tmp_path):
     assert episode.meta["time_source"] == "dt"
     np.testing.assert_allclose(episode.time, 0.05 * np.arange(1, 8))
     assert episode.data["obs"].shape == (7, 3) and episode.data["obs"].dtype == np.float32
+
+
+def test_mcap_written_by_another_protobuf_writer_is_read_too(tmp_path):
+    """proto3 leaves out zero fields, so payload lengths vary: the reader decodes with protobuf."""
+    from mcap.writer import Writer
+
+    from logging_tools.mcap_format import SCHEMA_NAME, _message_class, series_file_descriptor_set
+
+    schema = series_file_descriptor_set()
+    series = _message_class(schema)
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schema_id = writer.register_schema(SCHEMA_NAME, "protobuf", schema)
+        channel_id = writer.register_channel("/obs/x", "protobuf", schema_id)
+        for step in range(1, 6):
+            message = series(t=0.1 * (step - 1), step=step, values=[float(step), 0.0])
+            writer.add_message(channel_id, int(1e8 * (step - 1)), message.SerializeToString(), 0)
+        writer.finish()
+    episode = read_episode(path)
+    np.testing.assert_array_equal(episode.steps, np.arange(1, 6))
+    np.testing.assert_array_equal(episode.time, 0.1 * np.arange(5))
+    np.testing.assert_array_equal(episode.data["obs/x"], np.c_[np.arange(1.0, 6.0), np.zeros(5)])
