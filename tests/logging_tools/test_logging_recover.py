@@ -86,3 +86,27 @@ def test_recover_saves_every_step_up_to_the_last_flush(tmp_path, capsys):
         assert main(["verify", str(recovered)]) == 0
         saved[path.suffix] = steps
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("suffix", [".rrd", ".mcap"])
+@pytest.mark.parametrize("fraction", [0.35, 0.6, 0.85])
+def test_a_file_cut_anywhere_recovers_its_whole_blocks(tmp_path, suffix, fraction, capsys):
+    from logging_tools import EpisodeLogger
+
+    env = EpisodeLogger(ToyDelayEnv(episode_steps=200), tmp_path / "full", flush_every=20)
+    env.reset(seed=1)
+    for step in range(200):
+        env.step(constant_policy(step))
+    env.close()
+    full = next(path for path in env.files if path.suffix == suffix)
+    reference = read_episode(full)
+    data = full.read_bytes()
+    cut = tmp_path / f"cut{suffix}"
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    assert main(["recover", str(cut)]) == 0
+    steps = int(re.search(r"recovered (\d+) steps", capsys.readouterr().out).group(1))
+    assert steps % 20 == 0 and 0 < steps <= 200
+    episode = read_episode(cut.with_name(f"cut.recovered{suffix}"))
+    np.testing.assert_array_equal(episode.time, reference.time[:steps])
+    for name, values in reference.data.items():
+        np.testing.assert_array_equal(episode.data[name], values[:steps])
