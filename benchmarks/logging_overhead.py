@@ -2,8 +2,8 @@
 
 Runs the same episodes (same seeds, same estimator) without logging and with each sink, in the
 same process, several times interleaved, and prints a Markdown table: the best wall time of each
-configuration, the time per step, the ratio to no logging (target: at most 1.3 with both sinks)
-and the bytes per step of the files. Nothing is asserted.
+configuration, the time per step, the ratio to no logging (target: at most 1.3 with both sinks),
+the same ratio in process CPU time, and the bytes per step of the files. Nothing is asserted.
 
 Uses ``gym.make("delay_env/Example1-v0")`` driven by ``estimators.make("algorithm_a")`` when
 those packages import, else a small toy env of the same shape (``--toy`` forces it)::
@@ -111,6 +111,7 @@ def main() -> None:
     seeds = list(range(arguments.episodes))
     run_episodes(make_env(), make_estimator, seeds[:1])  # warm up (compilation, caches)
     best = {name: np.inf for name in CONFIGURATIONS}
+    best_cpu = {name: np.inf for name in CONFIGURATIONS}
     sizes: dict[str, int] = {}
     steps = 0
     with tempfile.TemporaryDirectory() as scratch:
@@ -122,24 +123,36 @@ def main() -> None:
                     env = EpisodeLogger(
                         env, log_dir, formats, estimator=estimator_name, flush_every=arguments.flush_every
                     )
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.process_time()
                 steps = run_episodes(env, make_estimator, seeds)
                 env.close()
                 best[name] = min(best[name], time.perf_counter() - start)
+                best_cpu[name] = min(best_cpu[name], time.process_time() - start_cpu)
                 if formats is not None and len(formats) == 2 and repeat == 0:
                     for path in env.files:
                         sizes[path.suffix] = sizes.get(path.suffix, 0) + path.stat().st_size
     baseline = best["no logging"]
     print(f"Logging overhead: {description}; {arguments.episodes} episodes, {steps} steps, "
           f"flush_every={arguments.flush_every}, best of {arguments.repeats}\n")
-    print("| configuration | wall time (s) | µs / step | overhead µs / step | ratio to no logging | bytes / step |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print(
+        "| configuration | wall time (s) | µs / step | overhead µs / step | ratio to no logging "
+        "| CPU ratio | bytes / step |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name, formats in CONFIGURATIONS.items():
         seconds = best[name]
         per_step = seconds / steps * 1e6
         extra = (seconds - baseline) / steps * 1e6
+        cpu_ratio = best_cpu[name] / best_cpu["no logging"]
         size = "" if formats is None else f"{sum(sizes.get('.' + f, 0) for f in formats) / steps:.1f}"
-        print(f"| {name} | {seconds:.3f} | {per_step:.2f} | {extra:.2f} | {seconds / baseline:.2f} | {size} |")
+        print(
+            f"| {name} | {seconds:.3f} | {per_step:.2f} | {extra:.2f} | {seconds / baseline:.2f} "
+            f"| {cpu_ratio:.2f} | {size} |"
+        )
+    print(
+        "\nCPU ratio: process CPU time (all threads, rerun's encoders included) over that of no "
+        "logging; steadier than wall time on a busy machine."
+    )
 
 
 if __name__ == "__main__":

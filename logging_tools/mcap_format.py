@@ -347,20 +347,24 @@ class McapEpisodeWriter:
         self._write(header)
         self._write(compressed)
         index_start = self._offset
-        row_length = rows.dtype.itemsize
-        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(row_length)
-        index_offsets = {}
-        index_data = bytearray()
-        for index, channel in enumerate(self._channels):
-            pairs = np.empty((count, 2), "<u8")
-            pairs[:, 0] = log_time
-            pairs[:, 1] = row_offsets + np.uint64(self._record_offsets[index])
-            index_offsets[channel.id] = index_start + len(index_data)
-            index_data += _RECORD_HEADER.pack(Opcode.MESSAGE_INDEX, 2 + 4 + pairs.nbytes)
-            index_data += struct.pack("<HI", channel.id, pairs.nbytes)
-            index_data += pairs.tobytes()
+        # One message index record per channel, all built at once: (log time, offset) pairs.
+        channel_count = len(self._channels)
+        index_dtype = np.dtype(
+            [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("pairs_length", "<u4"), ("pairs", "<u8", (count, 2))]
+        )
+        indexes = np.empty(channel_count, index_dtype)
+        indexes["opcode"] = int(Opcode.MESSAGE_INDEX)
+        indexes["length"] = index_dtype.itemsize - _RECORD_HEADER.size
+        indexes["channel"] = [channel.id for channel in self._channels]
+        indexes["pairs_length"] = 16 * count
+        indexes["pairs"][:, :, 0] = log_time
+        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(rows.dtype.itemsize)
+        indexes["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self._record_offsets, np.uint64)[:, None]
+        index_data = indexes.tobytes()
+        index_offsets = {channel.id: index_start + i * index_dtype.itemsize for i, channel in enumerate(self._channels)}
+        for channel in self._channels:
             self._channel_message_counts[channel.id] += count
-        self._write(bytes(index_data))
+        self._write(index_data)
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start_time,
