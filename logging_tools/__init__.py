@@ -7,6 +7,19 @@
   ``view`` and ``recover``.
 
 This package imports nothing else of the project.
+
+Examples
+--------
+Log a run of an env, then read it back (both files hold the same episode)::
+
+    env = EpisodeLogger(gym.make("delay_env/Example1-v0"), "runs", estimator=estimator)
+    observation, info = env.reset(seed=7)          # claims runs/example1__algorithm_a__seed7__ep0.*
+    ...                                            # env.step(...) until the episode ends
+    env.close()
+    episode = read_episode("runs/example1__algorithm_a__seed7__ep0.mcap")
+    episode.time, episode.data["action"], episode.data["info/truth"], episode.meta["seed"]
+
+From a shell: ``delay-logs info FILE``, ``delay-logs view runs/*.rrd``, ``delay-logs recover FILE``.
 """
 
 from .episode import Episode, read_episode

@@ -60,7 +60,7 @@ def write_columns(columns: RawColumns, destination: Path, file_format: str, meta
     try:
         if file_format == "rrd":
             os.close(descriptor)
-            recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, "delay-id/" + destination.stem))
+            recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, destination.resolve().as_uri()))
             writer: Any = RrdEpisodeWriter(destination, recording_id=recording_id, recording_name=destination.stem)
         else:
             writer = McapEpisodeWriter(os.fdopen(descriptor, "wb"), destination, capacity=BLOCK_STEPS)

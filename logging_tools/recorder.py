@@ -74,7 +74,9 @@ class EpisodeRecorder:
                 handed_over.add(file_format)
                 if file_format == "rrd":
                     os.close(descriptor)  # rerun's file sink opens the path itself
-                    recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, "delay-id/" + self.stem))
+                    # From the full path: the same file gets the same id, two files never share
+                    # one (the viewer would merge them into one recording).
+                    recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, path.resolve().as_uri()))
                     self._writers.append(RrdEpisodeWriter(path, recording_id=recording_id, recording_name=self.stem))
                 else:
                     stream = os.fdopen(descriptor, "wb", buffering=1 << 20)

@@ -169,7 +169,7 @@ class RrdEpisodeWriter:
     path : pathlib.Path
         File to write; already reserved (created empty) by the caller.
     recording_id : str
-        Rerun recording id (derived from the file name, so the same run gives the same id).
+        Rerun recording id (derived from the file's path: stable, and unique per file).
     recording_name : str
         Name shown in the viewer's recording list.
     """
