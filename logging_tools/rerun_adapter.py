@@ -473,9 +473,9 @@ def run_rerun(arguments: Sequence[str], *, timeout: float = 120.0) -> subprocess
     return subprocess.run([*rerun_command(), *arguments], capture_output=True, text=True, timeout=timeout)
 
 
-def verify_rrd(path: Path) -> tuple[bool, str]:
-    """``rerun rrd verify PATH``: whether rerun loads the file, and what it said."""
-    result = run_rerun(["rrd", "verify", str(path)])
+def verify_rrd(*paths: Path) -> tuple[bool, str]:
+    """``rerun rrd verify PATH...``: whether rerun loads every file, and the last line it said."""
+    result = run_rerun(["rrd", "verify", *(str(path) for path in paths)])
     output = (result.stdout + result.stderr).strip()
     return result.returncode == 0, output.splitlines()[-1] if output else ""
 

@@ -98,10 +98,8 @@ def test_metadata(logged):
 
 def test_rerun_verifies_every_rrd(logged):
     env, _ = logged
-    for path in env.files:
-        if path.suffix == ".rrd":
-            ok, message = verify_rrd(path)
-            assert ok, message
+    ok, message = verify_rrd(*(path for path in env.files if path.suffix == ".rrd"))
+    assert ok and message == "2 files verified without error.", message
 
 
 def test_mcap_is_readable_by_the_mcap_library_with_protobuf(logged):

@@ -7,6 +7,7 @@ import pytest
 from logging_toy_envs import ToyDelayVectorEnv
 
 from logging_tools import LoggingError, VectorEpisodeLogger, read_episode
+from logging_tools.rerun_adapter import verify_rrd
 
 NUM_ENVS = 3
 
@@ -58,6 +59,8 @@ def test_vector_env_writes_one_file_pair_per_episode_with_the_right_content(tmp_
                 np.testing.assert_array_equal(episode.data["reward"], values["reward"])
                 np.testing.assert_array_equal(episode.data["info/truth"], np.asarray(values["truth"]).reshape(-1, 2))
                 np.testing.assert_array_equal(episode.steps, np.arange(1, len(values["t"]) + 1))
+    ok, message = verify_rrd(*rrd_files)
+    assert ok, message
     # a sub-env's first episode ran to truncation; its autoreset episode starts at t = dt again
     first, second = read_episode(tmp_path / "toy__seed3__env0__ep0.rrd"), read_episode(tmp_path / "toy__seed3__env0__ep1.rrd")
     assert first.meta["end"]["truncated"] and first.num_steps == 10
