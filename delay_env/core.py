@@ -320,26 +320,36 @@ class OutputLayout:
 # Compiled kernels
 # =========================================================================================
 _jit = nb.njit(cache=True, nogil=True, fastmath=False)
+# Hot helpers run without numba's reference counting: a call to a compiled function would
+# otherwise increment and decrement the count of each of its array arguments (atomic operations
+# that cost more than the arithmetic). They allocate nothing, so they need none.
+_hot = nb.njit(cache=True, nogil=True, fastmath=False, _nrt=False)
+_hot_inline = nb.njit(cache=True, nogil=True, fastmath=False, _nrt=False, inline="always")
+
+# Hot-path convention: a vector argument is a 1-D buffer and an offset (``buf, off``), never a
+# slice. Every array view costs an atomic reference-count increment and decrement in numba's
+# runtime, which dominated the step when the kernels sliced their scratch space.
 
 
-@_jit
+@_hot_inline
 def _iseg(pi, seg):
     return pi[seg]
 
 
-@_jit
+@_hot_inline
 def _fseg(pi, seg):
     return pi[NIS + seg]
 
 
-@_jit
+@_hot_inline
 def _dim(pi, slot):
     return pi[pi[IS_DIMS] + slot]
 
 
-@_jit
-def param_values(t, pi, pf, theta, use_theta, pv):
-    """pv[k] = value of parameter k at time t; action columns override when use_theta."""
+@_hot_inline
+def param_values_at(t, pi, pf, th, tho, use_theta, pv, pvo):
+    """pv[pvo + k] = value of parameter k at time t; th[tho + c] overrides the parameter of
+    action column c when use_theta."""
     P = _dim(pi, D_P_)
     kind0 = _iseg(pi, IS_PKIND)
     coef0 = _fseg(pi, FS_PCOEF)
@@ -349,47 +359,49 @@ def param_values(t, pi, pf, theta, use_theta, pv):
     for k in range(P):
         kind = pi[kind0 + k]
         if kind == 0 or kind == 3:
-            pv[k] = pf[coef0 + 4 * k]
+            pv[pvo + k] = pf[coef0 + 4 * k]
         elif kind == 1:
             c = coef0 + 4 * k
-            pv[k] = pf[c] + pf[c + 1] * math.sin(pf[c + 2] * t + pf[c + 3])
+            pv[pvo + k] = pf[c] + pf[c + 1] * math.sin(pf[c + 2] * t + pf[c + 3])
         else:
             a, b = pi[toff0 + k], pi[toff0 + k + 1]
             if t <= pf[tt0 + a]:
-                pv[k] = pf[tv0 + a]
+                pv[pvo + k] = pf[tv0 + a]
             elif t >= pf[tt0 + b - 1]:
-                pv[k] = pf[tv0 + b - 1]
+                pv[pvo + k] = pf[tv0 + b - 1]
             else:
                 m = a
                 while pf[tt0 + m + 1] < t:
                     m += 1
                 w = (t - pf[tt0 + m]) / (pf[tt0 + m + 1] - pf[tt0 + m])
-                pv[k] = (1.0 - w) * pf[tv0 + m] + w * pf[tv0 + m + 1]
+                pv[pvo + k] = (1.0 - w) * pf[tv0 + m] + w * pf[tv0 + m + 1]
     if use_theta:
         U = _dim(pi, D_U)
         ck0 = _iseg(pi, IS_COLKIND)
         cr0 = _iseg(pi, IS_COLREF)
         for c in range(U):
             if pi[ck0 + c] == 0:
-                pv[pi[cr0 + c]] = theta[c]
+                pv[pvo + pi[cr0 + c]] = th[tho + c]
+
+
+@_jit
+def param_values(t, pi, pf, theta, use_theta, pv):
+    """pv[k] = value of parameter k at time t; theta (U,) overrides the unknowns when use_theta."""
+    param_values_at(t, pi, pf, theta, 0, use_theta, pv, 0)
 
 
 # --- initial function ----------------------------------------------------------------
-@_jit
-def _past_value(s, pi, pf, xout, dxout):
+@_hot_inline
+def _past_value(s, pi, pf, out, o):
+    """x(s) at out[o:o+n] and x'(s) at out[o+n:o+2n] on the initial function (s <= 0)."""
     n = _dim(pi, D_N)
     npast = _dim(pi, D_NPAST)
     pt0 = _fseg(pi, FS_PAST_T)
     px0 = _fseg(pi, FS_PAST_X)
-    if npast == 0:
+    if npast == 0 or s <= pf[pt0]:
         for l in range(n):
-            xout[l] = pf[px0 + l]
-            dxout[l] = 0.0
-        return
-    if s <= pf[pt0]:
-        for l in range(n):
-            xout[l] = pf[px0 + l]
-            dxout[l] = 0.0
+            out[o + l] = pf[px0 + l]
+            out[o + n + l] = 0.0
         return
     m = 0
     while m < npast - 2 and pf[pt0 + m + 1] < s:
@@ -398,26 +410,26 @@ def _past_value(s, pi, pf, xout, dxout):
     w = (s - ta) / (tb - ta)
     for l in range(n):
         xa, xb = pf[px0 + m * n + l], pf[px0 + (m + 1) * n + l]
-        xout[l] = (1.0 - w) * xa + w * xb
-        dxout[l] = (xb - xa) / (tb - ta)
+        out[o + l] = (1.0 - w) * xa + w * xb
+        out[o + n + l] = (xb - xa) / (tb - ta)
 
 
-@_jit
-def _past_prefix(s, pi, pf, p0, p1):
-    """int_0^s x and int_0^s r x(r) dr for s <= 0 on the initial function (linear pieces)."""
+@_hot
+def _past_prefix(s, pi, pf, out, o0, o1):
+    """int_0^s x at out[o0:] and int_0^s r x(r) dr at out[o1:] for s <= 0 (linear pieces)."""
     n = _dim(pi, D_N)
     npast = _dim(pi, D_NPAST)
     pt0 = _fseg(pi, FS_PAST_T)
     px0 = _fseg(pi, FS_PAST_X)
-    for l in range(n):
-        p0[l] = 0.0
-        p1[l] = 0.0
     if npast == 0:
         for l in range(n):
             c = pf[px0 + l]
-            p0[l] = c * s
-            p1[l] = 0.5 * c * s * s
+            out[o0 + l] = c * s
+            out[o1 + l] = 0.5 * c * s * s
         return
+    for l in range(n):
+        out[o0 + l] = 0.0
+        out[o1 + l] = 0.0
     # walk the pieces from 0 down to s; integral_0^s = -integral_s^0
     for m in range(npast - 1, 0, -1):
         ta, tb = pf[pt0 + m - 1], pf[pt0 + m]
@@ -428,21 +440,19 @@ def _past_prefix(s, pi, pf, p0, p1):
             xa, xb = pf[px0 + (m - 1) * n + l], pf[px0 + m * n + l]
             slope = (xb - xa) / (tb - ta)
             ca = xa - slope * ta  # x(r) = ca + slope r
-            i0 = ca * (tb - lo) + 0.5 * slope * (tb * tb - lo * lo)
-            i1 = 0.5 * ca * (tb * tb - lo * lo) + slope * (tb ** 3 - lo ** 3) / 3.0
-            p0[l] -= i0
-            p1[l] -= i1
+            out[o0 + l] -= ca * (tb - lo) + 0.5 * slope * (tb * tb - lo * lo)
+            out[o1 + l] -= 0.5 * ca * (tb * tb - lo * lo) + slope * (tb ** 3 - lo ** 3) / 3.0
     first = pf[pt0]
     if s < first:
         for l in range(n):
             c = pf[px0 + l]
-            p0[l] -= c * (first - s)
-            p1[l] -= 0.5 * c * (first * first - s * s)
+            out[o0 + l] -= c * (first - s)
+            out[o1 + l] -= 0.5 * c * (first * first - s * s)
 
 
 # --- history buffer --------------------------------------------------------------------
-@_jit
-def _hermite_interval(hist, i, k, s, s_ref, dt, tol, M):
+@_hot_inline
+def _hermite_interval(k, s, s_ref, dt, tol, M):
     """(j, tau): the grid interval [t_j, t_j+1] used for time s (tau may exceed 1 beyond t_k)."""
     u = s / dt
     j = int(math.floor(u))
@@ -461,18 +471,18 @@ def _hermite_interval(hist, i, k, s, s_ref, dt, tol, M):
     return j, u - j
 
 
-@_jit
-def history_value(hist, i, k, s, s_ref, pi, pf, xout, dxout):
-    """x(s) and x'(s) of sub-env i whose last grid point is k; s <= t_k + dt.
+@_hot_inline
+def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
+    """x(s) at out[o:o+n] and x'(s) at out[o+n:o+2n] for sub-env i whose last grid point is k.
 
     The initial function for s < 0; at |s| < tol the side of `s_ref` decides between the past
-    (left) and x(0) (right)."""
+    (left) and x(0) (right); beyond t_k the last interval's cubic is extended."""
     n = _dim(pi, D_N)
     M = _dim(pi, D_M)
     sc = _fseg(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
     if s < -tol or (s <= tol and s_ref < 0.0):
-        _past_value(min(s, 0.0), pi, pf, xout, dxout)
+        _past_value(min(s, 0.0), pi, pf, out, o)
         return
     if s < 0.0:
         s = 0.0
@@ -480,56 +490,68 @@ def history_value(hist, i, k, s, s_ref, pi, pf, xout, dxout):
         for l in range(n):
             x0 = hist[i, 0, H_X, l]
             d0 = hist[i, 0, H_XDR, l]
-            xout[l] = x0 + s * d0
-            dxout[l] = d0
+            out[o + l] = x0 + s * d0
+            out[o + n + l] = d0
         return
-    j, tau = _hermite_interval(hist, i, k, s, s_ref, dt, tol, M)
+    j, tau = _hermite_interval(k, s, s_ref, dt, tol, M)
     a = j % M
     b = (j + 1) % M
     t2 = tau * tau
     t3 = t2 * tau
     h00 = 2 * t3 - 3 * t2 + 1
-    h10 = t3 - 2 * t2 + tau
+    h10 = (t3 - 2 * t2 + tau) * dt
     h01 = -2 * t3 + 3 * t2
-    h11 = t3 - t2
-    d00 = (6 * t2 - 6 * tau) / dt
+    h11 = (t3 - t2) * dt
+    inv = 1.0 / dt
+    d00 = (6 * t2 - 6 * tau) * inv
     d10 = 3 * t2 - 4 * tau + 1
-    d01 = (-6 * t2 + 6 * tau) / dt
     d11 = 3 * t2 - 2 * tau
     for l in range(n):
         xa = hist[i, a, H_X, l]
         xb = hist[i, b, H_X, l]
         ma = hist[i, a, H_XDR, l]
         mb = hist[i, b, H_XDL, l]
-        xout[l] = h00 * xa + h10 * dt * ma + h01 * xb + h11 * dt * mb
-        dxout[l] = d00 * xa + d10 * ma + d01 * xb + d11 * mb
+        out[o + l] = h00 * xa + h10 * ma + h01 * xb + h11 * mb
+        out[o + n + l] = d00 * (xa - xb) + d10 * ma + d11 * mb
 
 
 @_jit
-def history_prefix(hist, i, k, s, pi, pf, p0, p1):
-    """P0(s) = int_0^s x and P1(s) = int_0^s r x(r) dr, exact on the Hermite interpolant."""
+def history_value(hist, i, k, s, s_ref, pi, pf, xout, dxout):
+    """x(s) and x'(s) into two (n,) arrays (see `history_value_at`)."""
+    n = _dim(pi, D_N)
+    tmp = np.empty(2 * n)
+    history_value_at(hist, i, k, s, s_ref, pi, pf, tmp, 0)
+    for l in range(n):
+        xout[l] = tmp[l]
+        dxout[l] = tmp[n + l]
+
+
+@_hot
+def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
+    """P0(s) = int_0^s x at out[o0:] and P1(s) = int_0^s r x(r) dr at out[o1:], exact on the
+    Hermite interpolant."""
     n = _dim(pi, D_N)
     M = _dim(pi, D_M)
     sc = _fseg(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
     if s < 0.0:
-        _past_prefix(s, pi, pf, p0, p1)
+        _past_prefix(s, pi, pf, out, o0, o1)
         return
     if k == 0:
         for l in range(n):
             x0 = hist[i, 0, H_X, l]
             d0 = hist[i, 0, H_XDR, l]
-            p0[l] = x0 * s + 0.5 * d0 * s * s
-            p1[l] = 0.5 * x0 * s * s + d0 * s * s * s / 3.0
+            out[o0 + l] = x0 * s + 0.5 * d0 * s * s
+            out[o1 + l] = 0.5 * x0 * s * s + d0 * s * s * s / 3.0
         return
-    j, tau = _hermite_interval(hist, i, k, s, s + 1.0, dt, tol, M)
+    j, tau = _hermite_interval(k, s, s + 1.0, dt, tol, M)
     a = j % M
     b = (j + 1) % M
     t2 = tau * tau
     t3 = t2 * tau
     t4 = t3 * tau
     t5 = t4 * tau
-    # antiderivatives of the Hermite basis on [0, tau]
+    # antiderivatives of the Hermite basis on [0, tau] ...
     g00 = 0.5 * t4 - t3 + tau
     g10 = 0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2
     g01 = -0.5 * t4 + t3
@@ -547,23 +569,34 @@ def history_prefix(hist, i, k, s, pi, pf, p0, p1):
         mb = hist[i, b, H_XDL, l] * dt
         i0 = dt * (g00 * xa + g10 * ma + g01 * xb + g11 * mb)
         i1 = tj * i0 + dt * dt * (m00 * xa + m10 * ma + m01 * xb + m11 * mb)
-        p0[l] = hist[i, a, H_P0, l] + i0
-        p1[l] = hist[i, a, H_P1, l] + i1
+        out[o0 + l] = hist[i, a, H_P0, l] + i0
+        out[o1 + l] = hist[i, a, H_P1, l] + i1
 
 
 @_jit
-def history_push(hist, i, k, x, dxl, dxr, pi, pf):
-    """Store grid point k (time k*dt) with value x and left/right derivatives; k >= 1 extends
-    the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
+def history_prefix(hist, i, k, s, pi, pf, p0, p1):
+    """P0(s) and P1(s) into two (n,) arrays (see `history_prefix_at`)."""
+    n = _dim(pi, D_N)
+    tmp = np.empty(2 * n)
+    history_prefix_at(hist, i, k, s, pi, pf, tmp, 0, n)
+    for l in range(n):
+        p0[l] = tmp[l]
+        p1[l] = tmp[n + l]
+
+
+@_hot
+def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
+    """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
+    drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
     n = _dim(pi, D_N)
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
     b = k % M
     if k == 0:
         for l in range(n):
-            hist[i, b, H_X, l] = x[l]
-            hist[i, b, H_XDL, l] = dxl[l]
-            hist[i, b, H_XDR, l] = dxr[l]
+            hist[i, b, H_X, l] = xs[xo + l]
+            hist[i, b, H_XDL, l] = dls[dlo + l]
+            hist[i, b, H_XDR, l] = drs[dro + l]
             hist[i, b, H_P0, l] = 0.0
             hist[i, b, H_P1, l] = 0.0
         return
@@ -572,20 +605,28 @@ def history_push(hist, i, k, x, dxl, dxr, pi, pf):
     for l in range(n):
         xa = hist[i, a, H_X, l]
         ma = hist[i, a, H_XDR, l] * dt
-        mb = dxl[l] * dt
-        i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * x[l] - mb / 12.0)
-        i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * x[l] - mb / 20.0)
+        x1 = xs[xo + l]
+        mb = dls[dlo + l] * dt
+        i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * x1 - mb / 12.0)
+        i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * x1 - mb / 20.0)
         hist[i, b, H_P0, l] = hist[i, a, H_P0, l] + i0
         hist[i, b, H_P1, l] = hist[i, a, H_P1, l] + i1
-        hist[i, b, H_X, l] = x[l]
-        hist[i, b, H_XDL, l] = dxl[l]
-        hist[i, b, H_XDR, l] = dxr[l]
+        hist[i, b, H_X, l] = x1
+        hist[i, b, H_XDL, l] = dls[dlo + l]
+        hist[i, b, H_XDR, l] = drs[dro + l]
+
+
+@_jit
+def history_push(hist, i, k, x, dxl, dxr, pi, pf):
+    """Store grid point k with value x (n,) and left/right derivatives dxl, dxr (n,)."""
+    history_push_at(hist, i, k, x, 0, dxl, 0, dxr, 0, pi, pf)
 
 
 # --- input u(t) ------------------------------------------------------------------------
-@_jit
-def input_value(sig, s, s_ref, pi, pf, uout, duout):
-    """u(s), u'(s) from a packed input row; at a jump closer than tol, the side of s_ref."""
+@_hot_inline
+def input_value_at(sig, so, s, s_ref, pi, pf, out, o):
+    """u(s) at out[o:o+p] and u'(s) at out[o+p:o+2p] from the packed input sig[so:]; at a
+    jump closer than tol, the side of s_ref."""
     p = _dim(pi, D_P)
     KS = _dim(pi, D_KS)
     KJ = _dim(pi, D_KJ)
@@ -593,16 +634,16 @@ def input_value(sig, s, s_ref, pi, pf, uout, duout):
     if _dim(pi, D_UPAST) == 1 and (s < -tol or (s <= tol and s_ref < 0.0)):
         up0 = _fseg(pi, FS_UPAST)
         for m in range(p):
-            uout[m] = pf[up0 + m]
-            duout[m] = 0.0
+            out[o + m] = pf[up0 + m]
+            out[o + p + m] = 0.0
         return
-    amp0 = p
-    om0 = p + p * KS
-    ph0 = p + 2 * p * KS
-    jt0 = p + 3 * p * KS
+    amp0 = so + p
+    om0 = so + p + p * KS
+    ph0 = so + p + 2 * p * KS
+    jt0 = so + p + 3 * p * KS
     jv0 = jt0 + p * KJ
     for m in range(p):
-        u = sig[m]
+        u = sig[so + m]
         du = 0.0
         for c in range(KS):
             a = sig[amp0 + m * KS + c]
@@ -618,29 +659,40 @@ def input_value(sig, s, s_ref, pi, pf, uout, duout):
                 level = sig[jv0 + m * KJ + c]
             else:
                 break
-        uout[m] = u + level
-        duout[m] = du
+        out[o + m] = u + level
+        out[o + p + m] = du
 
 
 @_jit
-def input_prefix(sig, s, pi, pf, p0, p1):
-    """U0(s) = int_0^s u and U1(s) = int_0^s r u(r) dr, in closed form."""
+def input_value(sig, s, s_ref, pi, pf, uout, duout):
+    """u(s) and u'(s) into two (p,) arrays (see `input_value_at`)."""
+    p = _dim(pi, D_P)
+    tmp = np.empty(2 * p)
+    input_value_at(sig, 0, s, s_ref, pi, pf, tmp, 0)
+    for m in range(p):
+        uout[m] = tmp[m]
+        duout[m] = tmp[p + m]
+
+
+@_hot
+def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
+    """U0(s) = int_0^s u at out[o0:] and U1(s) = int_0^s r u(r) dr at out[o1:], closed form."""
     p = _dim(pi, D_P)
     KS = _dim(pi, D_KS)
     KJ = _dim(pi, D_KJ)
     has_past = _dim(pi, D_UPAST) == 1
-    amp0 = p
-    om0 = p + p * KS
-    ph0 = p + 2 * p * KS
-    jt0 = p + 3 * p * KS
+    amp0 = so + p
+    om0 = so + p + p * KS
+    ph0 = so + p + 2 * p * KS
+    jt0 = so + p + 3 * p * KS
     jv0 = jt0 + p * KJ
     for m in range(p):
         if has_past and s < 0.0:
             c = pf[_fseg(pi, FS_UPAST) + m]
-            p0[m] = c * s
-            p1[m] = 0.5 * c * s * s
+            out[o0 + m] = c * s
+            out[o1 + m] = 0.5 * c * s * s
             continue
-        c = sig[m]
+        c = sig[so + m]
         i0 = c * s
         i1 = 0.5 * c * s * s
         for q in range(KS):
@@ -649,15 +701,23 @@ def input_prefix(sig, s, pi, pf, p0, p1):
                 continue
             w = sig[om0 + m * KS + q]
             ph = sig[ph0 + m * KS + q]
-            if w == 0.0:
-                i0 += a * math.sin(ph) * s
-                i1 += 0.5 * a * math.sin(ph) * s * s
+            ws = w * s
+            if abs(ws) < 0.05:
+                # slow sines: the Taylor series of sin(w r + ph) integrated term by term,
+                # int_0^s r^j sin(w r + ph) dr = sum_e w^e sin(ph + e pi/2) s^(e+j+1) / (e! (e+j+1))
+                term = 1.0  # (w s)^e / e!
+                for e in range(10):
+                    se = math.sin(ph + 0.5 * math.pi * e)
+                    i0 += a * se * term * s / (e + 1)
+                    i1 += a * se * term * s * s / (e + 2)
+                    term *= ws / (e + 1)
             else:
                 # int_0^s sin(w r + ph) dr and int_0^s r sin(w r + ph) dr
-                i0 += a * (math.cos(ph) - math.cos(w * s + ph)) / w
+                half = 0.5 * ws
+                i0 += a * 2.0 * math.sin(half) * math.sin(half + ph) / w
                 i1 += a * (
-                    (-s * math.cos(w * s + ph)) / w
-                    + (math.sin(w * s + ph) - math.sin(ph)) / (w * w)
+                    (-s * math.cos(ws + ph)) / w
+                    + 2.0 * math.sin(half) * math.cos(half + ph) / (w * w)
                 )
         prev = 0.0
         lo = -math.inf if not has_past else 0.0
@@ -672,40 +732,55 @@ def input_prefix(sig, s, pi, pf, p0, p1):
             # int_0^s H(r - tq) dr = max(s - tq, 0) - max(-tq, 0)
             i0 += dv * (max(s - tq, 0.0) - max(-tq, 0.0))
             g_s = 0.5 * (s * s - tq * tq) if s > tq else 0.0
-            g_0 = 0.5 * (0.0 - tq * tq) if 0.0 > tq else 0.0
+            g_0 = -0.5 * tq * tq if 0.0 > tq else 0.0
             i1 += dv * (g_s - g_0)
-        p0[m] = i0
-        p1[m] = i1
+        out[o0 + m] = i0
+        out[o1 + m] = i1
+
+
+@_jit
+def input_prefix(sig, s, pi, pf, p0, p1):
+    """U0(s) and U1(s) into two (p,) arrays (see `input_prefix_at`)."""
+    p = _dim(pi, D_P)
+    tmp = np.empty(2 * p)
+    input_prefix_at(sig, 0, s, pi, pf, tmp, 0, p)
+    for m in range(p):
+        p0[m] = tmp[m]
+        p1[m] = tmp[p + m]
 
 
 # --- the right-hand side ---------------------------------------------------------------
-@_jit
-def plant_rhs(
-    t, xs, hist, i, k, sig, pi, pf, pv, theta, use_theta, s_refs, f, jac, want_jac, work
-):
-    """f = right-hand side at time t, stage state xs (n,); jac = d f / d theta (n, U).
+@_hot
+def rhs_scratch(n, p, K):
+    """Floats of scratch `plant_rhs` needs after its offset (K: largest kernel breakpoints)."""
+    w = n + p
+    return 2 * w + 5 * w + max(K, 2) * w
 
-    Parameters
-    ----------
-    pv : (P,) parameter values at t (from `param_values`).
-    s_refs : (T*n,) midpoint delayed times deciding sides at discontinuities.
-    work : scratch, at least 4*(n+p) + 4*(n+p)*(L+1) floats (L: largest kernel breakpoint count).
-    """
+
+@_hot
+def plant_rhs(
+    t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, srefs, sro,
+    f, fo, jac, want_jac, work, wo,
+):
+    """f[fo:fo+n] = right-hand side at time t and stage state xs[xo:xo+n];
+    jac = d f / d theta (n, U) when want_jac.
+
+    pv[pvo:] are the parameter values at t (from `param_values_at`, theta substituted when
+    use_theta); srefs[sro:] the midpoint delayed time of each (term, row), deciding sides at
+    discontinuities; work[wo:] scratch of `rhs_scratch` floats."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
     Q = _dim(pi, D_Q)
     U = _dim(pi, D_U)
     for j in range(n):
-        f[j] = 0.0
+        f[fo + j] = 0.0
     if want_jac:
         for j in range(n):
             for c in range(U):
                 jac[j, c] = 0.0
-    xd = work[0:n]
-    dxd = work[n : 2 * n]
-    ud = work[2 * n : 2 * n + p]
-    dud = work[2 * n + p : 2 * n + 2 * p]
+    xd = wo  # x(t - d) at work[xd:xd+n], x'(t - d) at work[xd+n:xd+2n]
+    ud = wo + 2 * n  # u(t - d), u'(t - d)
     tdidx0 = _iseg(pi, IS_TDIDX)
     tdval0 = _fseg(pi, FS_TDVAL)
     eoff0 = _iseg(pi, IS_EOFF)
@@ -721,30 +796,30 @@ def plant_rhs(
             if e_lo == e_hi:
                 continue
             didx = pi[tdidx0 + r]
-            d = pv[didx] if didx >= 0 else pf[tdval0 + r]
+            d = pv[pvo + didx] if didx >= 0 else pf[tdval0 + r]
             s = t - d
             if d <= 0.0 and didx < 0:
                 for l in range(n):
-                    xd[l] = xs[l]
-                    dxd[l] = 0.0
+                    work[xd + l] = xs[xo + l]
+                    work[xd + n + l] = 0.0
             else:
-                history_value(hist, i, k, s, s_refs[r], pi, pf, xd, dxd)
+                history_value_at(hist, i, k, s, srefs[sro + r], pi, pf, work, xd)
                 if d <= 0.0:
                     for l in range(n):
-                        xd[l] = xs[l]
+                        work[xd + l] = xs[xo + l]
             if p > 0:
-                input_value(sig, s, s_refs[r], pi, pf, ud, dud)
+                input_value_at(sig, so, s, srefs[sro + r], pi, pf, work, ud)
             g = 0.0
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
                 idx = pi[eidx0 + e]
                 c = pf[ec0 + e]
-                val = c * pv[idx] if idx >= 0 else c
+                val = c * pv[pvo + idx] if idx >= 0 else c
                 if pi[eisb0 + e] == 1:
-                    y, dy = ud[col], dud[col]
+                    y, dy = work[ud + col], work[ud + p + col]
                 else:
-                    y, dy = xd[col], dxd[col]
-                f[j] += val * y
+                    y, dy = work[xd + col], work[xd + n + col]
+                f[fo + j] += val * y
                 g += val * dy
                 if want_jac and idx >= 0:
                     colp = pi[p2c0 + idx]
@@ -756,22 +831,23 @@ def plant_rhs(
                     # (35): d f / d h = -g, g = A x'(t - h) + B u'(t - h)
                     jac[j, cold] -= g
     if Q > 0:
-        _kernels_rhs(t, hist, i, k, sig, pi, pf, pv, theta, use_theta, f, jac, want_jac, work)
+        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
+                     want_jac, work, wo + 2 * (n + p))
     if _dim(pi, D_FORC) == 1:
         fa0 = _fseg(pi, FS_FAMP)
         fw0 = _fseg(pi, FS_FW)
         sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
         for j in range(n):
-            f[j] += pf[fa0 + j] * sw
+            f[fo + j] += pf[fa0 + j] * sw
 
 
-@_jit
-def _kernels_rhs(t, hist, i, k, sig, pi, pf, pv, theta, use_theta, f, jac, want_jac, work):
+@_hot
+def _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
+                 want_jac, work, wo):
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     Q = _dim(pi, D_Q)
     w = n + p
-    base = 2 * n + 2 * p
     lo0 = _fseg(pi, FS_KLO)
     hi0 = _fseg(pi, FS_KHI)
     kwoff0 = _iseg(pi, IS_KWOFF)
@@ -785,10 +861,10 @@ def _kernels_rhs(t, hist, i, k, sig, pi, pf, pv, theta, use_theta, f, jac, want_
     kidx0 = _iseg(pi, IS_KIDX)
     kc0 = _fseg(pi, FS_KC)
     p2c0 = _iseg(pi, IS_P2COL)
-    y_int = work[base : base + w]  # int w(xi) y(t - xi) dxi, y = (x, u)
-    pa = work[base + w : base + 3 * w]  # P0, P1 at the piece's left breakpoint (delay xi_a)
-    pb = work[base + 3 * w : base + 5 * w]
-    hat = work[base + 5 * w :]  # per grid point: int phi_g y   (K * w)
+    y_int = wo  # int w(xi) y(t - xi) dxi, y = (x, u): w floats
+    pa = wo + w  # P0 then P1 (x then u) at the piece's left breakpoint: 2w floats
+    pb = wo + 3 * w  # ... at its right breakpoint
+    hat = wo + 5 * w  # per grid point g: int phi_g y  (K * w)
     xi_a = 0.0
     w_a = 0.0
     for q in range(Q):
@@ -800,36 +876,36 @@ def _kernels_rhs(t, hist, i, k, sig, pi, pf, pv, theta, use_theta, f, jac, want_
             L = pi[kwoff0 + q + 1] - pi[kwoff0 + q]
         lo, hi = pf[lo0 + q], pf[hi0 + q]
         for c in range(w):
-            y_int[c] = 0.0
+            work[y_int + c] = 0.0
         if K > 0 and want_jac:
             for c in range(K * w):
-                hat[c] = 0.0
+                work[hat + c] = 0.0
         for b in range(L):
             if grid:
                 xi_b = lo + (hi - lo) * b / (K - 1)
-                w_b = theta[pi[kth0 + q] + b]
+                w_b = th[tho + pi[kth0 + q] + b]
             else:
                 xi_b = pf[kxi0 + pi[kwoff0 + q] + b]
                 w_b = pf[kv0 + pi[kwoff0 + q] + b]
             sb = t - xi_b
-            history_prefix(hist, i, k, sb, pi, pf, pb[0:n], pb[w : w + n])
+            history_prefix_at(hist, i, k, sb, pi, pf, work, pb, pb + w)
             if p > 0:
-                input_prefix(sig, sb, pi, pf, pb[n:w], pb[w + n : 2 * w])
+                input_prefix_at(sig, so, sb, pi, pf, work, pb + n, pb + w + n)
             if b > 0:
                 length = xi_b - xi_a
                 if length > 0.0:
                     for c in range(w):
-                        d0 = pa[c] - pb[c]  # int over s in [t - xi_b, t - xi_a] of y
-                        d1 = pa[w + c] - pb[w + c]  # ... of s y(s)
+                        d0 = work[pa + c] - work[pb + c]  # int over s in [t-xi_b, t-xi_a] of y
+                        d1 = work[pa + w + c] - work[pb + w + c]  # ... of s y(s)
                         # xi = t - s; rising hat (xi - xi_a)/length, falling = 1 - rising
                         rise = ((t - xi_a) * d0 - d1) / length
                         fall = d0 - rise
-                        y_int[c] += w_a * fall + w_b * rise
+                        work[y_int + c] += w_a * fall + w_b * rise
                         if grid and want_jac:
-                            hat[(b - 1) * w + c] += fall
-                            hat[b * w + c] += rise
+                            work[hat + (b - 1) * w + c] += fall
+                            work[hat + b * w + c] += rise
             for c in range(2 * w):
-                pa[c] = pb[c]
+                work[pa + c] = work[pb + c]
             xi_a = xi_b
             w_a = w_b
         for j in range(n):
@@ -838,35 +914,35 @@ def _kernels_rhs(t, hist, i, k, sig, pi, pf, pv, theta, use_theta, f, jac, want_
                 col = pi[kcol0 + e]
                 idx = pi[kidx0 + e]
                 c = pf[kc0 + e]
-                val = c * pv[idx] if idx >= 0 else c
+                val = c * pv[pvo + idx] if idx >= 0 else c
                 yc = col + n if pi[kisb0 + e] == 1 else col
-                f[j] += val * y_int[yc]
+                f[fo + j] += val * work[y_int + yc]
                 if want_jac:
                     if idx >= 0:
                         colp = pi[p2c0 + idx]
                         if colp >= 0:
-                            jac[j, colp] += c * y_int[yc]
+                            jac[j, colp] += c * work[y_int + yc]
                     if grid:
                         # (59)-(60): d f / d w_g = int phi_g(xi) [A x + B u](t - xi) dxi
                         for g in range(K):
-                            jac[j, pi[kth0 + q] + g] += val * hat[g * w + yc]
+                            jac[j, pi[kth0 + q] + g] += val * work[hat + g * w + yc]
 
 
-@_jit
-def step_s_refs(t_mid, pi, pf, pv, s_refs):
-    """s_refs[term*n + j] = t_mid - delay_j(t_mid): the delayed time at a step's midpoint."""
+@_hot_inline
+def step_s_refs(t_mid, pi, pf, pv, pvo, srefs, sro):
+    """srefs[sro + term*n + j] = t_mid - delay_j(t_mid): a step's midpoint delayed times."""
     n = _dim(pi, D_N)
     T = _dim(pi, D_T)
     tdidx0 = _iseg(pi, IS_TDIDX)
     tdval0 = _fseg(pi, FS_TDVAL)
     for r in range(T * n):
         didx = pi[tdidx0 + r]
-        d = pv[didx] if didx >= 0 else pf[tdval0 + r]
-        s_refs[r] = t_mid - d
+        d = pv[pvo + didx] if didx >= 0 else pf[tdval0 + r]
+        srefs[sro + r] = t_mid - d
 
 
-@_jit
-def _needs_two_sided(t, pi, pf, pv, sig):
+@_hot
+def _needs_two_sided(t, pi, pf, pv, pvo, sig, so):
     """Whether some delayed value may jump at time t (then x'(t-) != x'(t+))."""
     n = _dim(pi, D_N)
     T = _dim(pi, D_T)
@@ -876,10 +952,10 @@ def _needs_two_sided(t, pi, pf, pv, sig):
     tol = pf[_fseg(pi, FS_SCAL) + 1]
     tdidx0 = _iseg(pi, IS_TDIDX)
     tdval0 = _fseg(pi, FS_TDVAL)
-    jt0 = p + 3 * p * KS
+    jt0 = so + p + 3 * p * KS
     for r in range(T * n):
         didx = pi[tdidx0 + r]
-        d = pv[didx] if didx >= 0 else pf[tdval0 + r]
+        d = pv[pvo + didx] if didx >= 0 else pf[tdval0 + r]
         s = t - d
         if abs(s) <= tol:
             return True
@@ -890,25 +966,57 @@ def _needs_two_sided(t, pi, pf, pv, sig):
 
 
 def work_size(scenario: Scenario) -> int:
-    """Scratch floats `plant_rhs` needs for this scenario."""
-    n, p = scenario.states, scenario.inputs
-    w = n + p
+    """Scratch floats `plant_rhs` needs for this scenario (`rhs_scratch`)."""
     longest = 2
     for ker in scenario.kernels:
         longest = max(longest, len(ker.weight_xi))
     for u in scenario.unknowns:
         if u.kind == "kernel":
             longest = max(longest, u.grid)
-    return 2 * w + 5 * w + longest * w + 8
+    return int(rhs_scratch(scenario.states, scenario.inputs, longest)) + 8
+
+
+@_hot
+def _row_layout(n, p, P, T):
+    """Offsets in a sub-env's work row: pv, srefs, srefs2, k1..k4, xs, x1, dxl, dxr, f, u, rhs."""
+    pv = 0
+    sr = pv + max(P, 1)
+    sr2 = sr + max(T * n, 1)
+    k1 = sr2 + max(T * n, 1)
+    xs = k1 + 4 * n
+    x1 = xs + n
+    dxl = x1 + n
+    dxr = dxl + n
+    f = dxr + n
+    uo = f + n
+    rhs = uo + 2 * p
+    return pv, sr, sr2, k1, xs, x1, dxl, dxr, f, uo, rhs
+
+
+def work_row_size(scenario: Scenario) -> int:
+    """Length of a sub-env's work row for `reset_envs` and `step_envs`."""
+    n, p, T = scenario.states, scenario.inputs, len(scenario.terms)
+    rhs = _row_layout(n, p, len(scenario.params), T)[-1]
+    return int(rhs) + work_size(scenario)
 
 
 # --- reset and step ----------------------------------------------------------------------
-@_jit
-def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, work):
-    """Fill out[i] with the observation at grid point k and the diagnostics of theta_prev."""
+@_hot
+def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, work, base, jac0):
+    """Fill out[i] with the observation at grid point k and the diagnostics of the estimate
+    th[tho:tho+U] held over the last step; noise[no:no+2n] is this step's standard noise."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     U = _dim(pi, D_U)
+    T = _dim(pi, D_T)
+    P = _dim(pi, D_P_)
+    pvo, sro, _, _, xso, _, _, _, fo, uo, rhso = _row_layout(n, p, P, T)
+    pvo += base
+    sro += base
+    xso += base
+    fo += base
+    uo += base
+    rhso += base
     sc = _fseg(pi, FS_SCAL)
     dt = pf[sc]
     noise_std = pf[sc + 2]
@@ -919,14 +1027,14 @@ def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, wo
     out[i, o] = t
     o += 1
     for l in range(n):
-        out[i, o + l] = hist[i, b, H_X, l] + noise_std * noise[l]
-        out[i, o + n + l] = hist[i, b, H_XDR, l] + noise_std * noise[n + l]
+        out[i, o + l] = hist[i, b, H_X, l] + noise_std * noise[no + l]
+        out[i, o + n + l] = hist[i, b, H_XDR, l] + noise_std * noise[no + n + l]
     o += 2 * n
     if p > 0:
-        input_value(sig, t, t + 1.0, pi, pf, work[0:p], work[p : 2 * p])
+        input_value_at(sig, so, t, t + 1.0, pi, pf, work, uo)
         for m in range(p):
-            out[i, o + m] = work[m]
-            out[i, o + p + m] = work[p + m]
+            out[i, o + m] = work[uo + m]
+            out[i, o + p + m] = work[uo + p + m]
     o += 2 * p
     if _dim(pi, D_FORC) == 1:
         fa0 = _fseg(pi, FS_FAMP)
@@ -939,7 +1047,7 @@ def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, wo
             out[i, o + l] = 0.0
     o += n
     # truth now
-    param_values(t, pi, pf, theta_prev, False, pv)
+    param_values_at(t, pi, pf, th, tho, False, work, pvo)
     ck0 = _iseg(pi, IS_COLKIND)
     cr0 = _iseg(pi, IS_COLREF)
     kth0 = _iseg(pi, IS_KTHETA)
@@ -954,14 +1062,13 @@ def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, wo
     truth0 = o
     for c in range(U):
         if pi[ck0 + c] == 0:
-            out[i, o + c] = pv[pi[cr0 + c]]
+            out[i, o + c] = work[pvo + pi[cr0 + c]]
         else:
             q = pi[cr0 + c]
             K = pi[kgrid0 + q]
             g = c - pi[kth0 + q]
             xi = pf[lo0 + q] + (pf[hi0 + q] - pf[lo0 + q]) * g / (K - 1)
             a, bb = pi[kwoff0 + q], pi[kwoff0 + q + 1]
-            val = 0.0
             if xi <= pf[kxi0 + a]:
                 val = pf[kv0 + a]
             elif xi >= pf[kxi0 + bb - 1]:
@@ -986,21 +1093,18 @@ def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, wo
         out[i, o] = 0.0
     else:
         # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
-        param_values(t, pi, pf, theta_prev, True, pv)
-        T = _dim(pi, D_T)
-        s_refs = work[2 * p : 2 * p + T * n]
+        param_values_at(t, pi, pf, th, tho, True, work, pvo)
         for r in range(T * n):
-            s_refs[r] = t + 1.0  # right limits, as the observed x'(t)
-        f = work[2 * p + T * n : 2 * p + T * n + n]
-        wk = work[2 * p + T * n + n :]
-        xs = hist[i, b, H_X, :]
-        plant_rhs(t, xs, hist, i, k, sig, pi, pf, pv, theta_prev, True, s_refs, f,
-                  np.empty((0, 0)), False, wk)
+            work[sro + r] = t + 1.0  # right limits, as the observed x'(t)
         for l in range(n):
-            out[i, res0 + l] = hist[i, b, H_XDR, l] - f[l]
+            work[xso + l] = hist[i, b, H_X, l]
+        plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True,
+                  work, sro, work, fo, jac0, False, work, rhso)
+        for l in range(n):
+            out[i, res0 + l] = hist[i, b, H_XDR, l] - work[fo + l]
         total = 0.0
         for c in range(U):
-            e = abs(theta_prev[c] - out[i, truth0 + c])
+            e = abs(th[tho + c] - out[i, truth0 + c])
             out[i, err0 + c] = e
             total += e / (pf[high0 + c] - pf[low0 + c])
         # reward: minus the normalised absolute error, integrated: the return is -IAE
@@ -1020,7 +1124,7 @@ def _observe(i, k, hist, sig, pi, pf, pv, noise, out, theta_prev, has_action, wo
 def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     """Reset the sub-envs where mask is true: grid point 0 holds x0 and x'(0+).
 
-    Returns the (N, width) output rows; rows of other sub-envs are left as NaN."""
+    Returns the (N, width) output rows; rows of other sub-envs are NaN."""
     N = mask.shape[0]
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
@@ -1031,52 +1135,121 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     out = np.full((N, width), np.nan)
     dt = pf[_fseg(pi, FS_SCAL)]
     x0_0 = _fseg(pi, FS_X0)
-    pv = np.empty(max(P, 1))
+    pvo, sro, _, _, xso, _, _, _, fo, _, rhso = _row_layout(n, p, P, T)
     theta = np.zeros(max(U, 1))
-    s_refs = np.empty(max(T * n, 1))
+    jac0 = np.empty((1, 1))
+    flat_sigs = sigs.reshape(-1)
+    flat_noise = noise.reshape(-1)
+    sw = sigs.shape[1]
+    nrow = noise.shape[1] * noise.shape[2]
     for i in range(N):
         if not mask[i]:
             continue
         work = work_all[i]
         kstep[i] = 0
-        x0 = np.empty(n)
         for l in range(n):
-            x0[l] = pf[x0_0 + l]
-        for l in range(n):
-            hist[i, 0, H_X, l] = x0[l]
+            work[xso + l] = pf[x0_0 + l]
+            hist[i, 0, H_X, l] = pf[x0_0 + l]
             hist[i, 0, H_XDR, l] = 0.0
             hist[i, 0, H_XDL, l] = 0.0
-        param_values(0.5 * dt, pi, pf, theta, False, pv)
-        step_s_refs(0.5 * dt, pi, pf, pv, s_refs)
-        param_values(0.0, pi, pf, theta, False, pv)
-        f = np.empty(n)
-        plant_rhs(0.0, x0, hist, i, 0, sigs[i], pi, pf, pv, theta, False, s_refs, f,
-                  np.empty((0, 0)), False, work)
+        param_values_at(0.5 * dt, pi, pf, theta, 0, False, work, pvo)
+        step_s_refs(0.5 * dt, pi, pf, work, pvo, work, sro)
+        param_values_at(0.0, pi, pf, theta, 0, False, work, pvo)
+        plant_rhs(0.0, work, xso, hist, i, 0, flat_sigs, i * sw, pi, pf, work, pvo, theta, 0,
+                  False, work, sro, work, fo, jac0, False, work, rhso)
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
-        history_push(hist, i, 0, x0, f, f, pi, pf)
-        _observe(i, 0, hist, sigs[i], pi, pf, pv, noise[i, 0], out, theta, False, work)
+        history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
+        _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, theta, 0,
+                 False, work, 0, jac0)
     return out
 
 
-@_jit
-def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
-    """Advance the sub-envs where mask is true by one dt; theta (N, U) is the estimate each
-    holds over the step (checked: finite and within bounds, else nothing is changed).
+@_hot
+def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work, row, out,
+              jac0):
+    """Advance sub-env i by one dt (RK4 or Euler) and write its output row.
 
-    method 0: classical RK4; 1: explicit Euler. Returns the (N, width) output rows."""
-    N = mask.shape[0]
+    theta, sigs, noise and work are the flattened batch arrays: sub-env i's rows start at
+    i*U, i*sw, i*block*2n and i*row."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     U = _dim(pi, D_U)
     T = _dim(pi, D_T)
     P = _dim(pi, D_P_)
     M = _dim(pi, D_M)
-    width = 1 + 3 * n + 2 * p + U + n + U + 4
-    out = np.full((N, width), np.nan)
-    code_col = width - 2
+    dt = pf[_fseg(pi, FS_SCAL)]
+    pvo0, sro0, sro20, k10, xso0, x10, dxl0, dxr0, _, _, rhso0 = _row_layout(n, p, P, T)
+    nrow = 2 * n
+    flat_theta = theta
+    flat_sigs = sigs
+    flat_noise = noise
+    base = i * row  # this sub-env's work row, by offset (a view would cost refcounting)
+    pvo, sro, sro2, k1, xso = pvo0 + base, sro0 + base, sro20 + base, k10 + base, xso0 + base
+    x1, dxl, dxr, rhso = x10 + base, dxl0 + base, dxr0 + base, rhso0 + base
+    k2, k3, k4 = k1 + n, k1 + 2 * n, k1 + 3 * n
+    so = i * sw
+    tho = i * U
+    k = kstep[i]
+    tn = k * dt
+    b = k % M
+    param_values_at(tn + 0.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
+    step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
+    for l in range(n):
+        work[k1 + l] = hist[i, b, H_XDR, l]
+    if method == 0:
+        # classical RK4 on the dense history
+        for l in range(n):
+            work[xso + l] = hist[i, b, H_X, l] + 0.5 * dt * work[k1 + l]
+        plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
+                  flat_theta, tho, False, work, sro, work, k2, jac0, False, work, rhso)
+        for l in range(n):
+            work[xso + l] = hist[i, b, H_X, l] + 0.5 * dt * work[k2 + l]
+        plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
+                  flat_theta, tho, False, work, sro, work, k3, jac0, False, work, rhso)
+        for l in range(n):
+            work[xso + l] = hist[i, b, H_X, l] + dt * work[k3 + l]
+        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
+        plant_rhs(tn + dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
+                  flat_theta, tho, False, work, sro, work, k4, jac0, False, work, rhso)
+        for l in range(n):
+            work[x1 + l] = hist[i, b, H_X, l] + dt / 6.0 * (
+                work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
+            )
+    else:
+        for l in range(n):
+            work[x1 + l] = hist[i, b, H_X, l] + dt * work[k1 + l]
+        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
+    # derivatives at the new grid point: left (this step's sides), right (the next step's)
+    plant_rhs(tn + dt, work, x1, hist, i, k, flat_sigs, so, pi, pf, work, pvo, flat_theta,
+              tho, False, work, sro, work, dxl, jac0, False, work, rhso)
+    if _needs_two_sided(tn + dt, pi, pf, work, pvo, flat_sigs, so):
+        param_values_at(tn + 1.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
+        step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
+        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
+        # lookups up to t_k+1 are interpolations once the point is stored
+        history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+        plant_rhs(tn + dt, work, x1, hist, i, k + 1, flat_sigs, so, pi, pf, work, pvo,
+                  flat_theta, tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
+    else:
+        for l in range(n):
+            work[dxr + l] = work[dxl + l]
+    history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+    kstep[i] = k + 1
+    _observe(i, k + 1, hist, flat_sigs, so, pi, pf, flat_noise,
+             i * block * nrow + ((k + 1) % block) * nrow, out, flat_theta, tho, U > 0,
+             work, base, jac0)
+
+
+
+@_jit
+def _validate(mask, theta, pi, pf, out):
+    """Mark the first bad action of each sub-env in out (code 1: not finite, 2: out of
+    bounds); True when any is bad."""
+    N = mask.shape[0]
+    U = _dim(pi, D_U)
+    code_col = out.shape[1] - 2
     low0 = _fseg(pi, FS_LOW)
     high0 = _fseg(pi, FS_HIGH)
-    # validate every action before touching any state
     bad = False
     for i in range(N):
         if not mask[i]:
@@ -1095,97 +1268,85 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
                 out[i, code_col + 1] = c
                 bad = True
                 break
-    if bad:
-        return out
-    dt = pf[_fseg(pi, FS_SCAL)]
-    pv = np.empty(max(P, 1))
-    none = np.zeros(max(U, 1))
-    s_refs = np.empty(max(T * n, 1))
-    s_refs2 = np.empty(max(T * n, 1))
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xs = np.empty(n)
-    x1 = np.empty(n)
-    dxl = np.empty(n)
-    dxr = np.empty(n)
-    jac0 = np.empty((0, 0))
-    for i in range(N):
-        if not mask[i]:
-            continue
-        work = work_all[i]
-        sig = sigs[i]
-        k = kstep[i]
-        tn = k * dt
-        b = k % M
-        param_values(tn + 0.5 * dt, pi, pf, none, False, pv)
-        step_s_refs(tn + 0.5 * dt, pi, pf, pv, s_refs)
-        for l in range(n):
-            k1[l] = hist[i, b, H_XDR, l]
-        if method == 0:
-            # classical RK4 on the dense history
-            for l in range(n):
-                xs[l] = hist[i, b, H_X, l] + 0.5 * dt * k1[l]
-            plant_rhs(tn + 0.5 * dt, xs, hist, i, k, sig, pi, pf, pv, none, False, s_refs, k2,
-                      jac0, False, work)
-            for l in range(n):
-                xs[l] = hist[i, b, H_X, l] + 0.5 * dt * k2[l]
-            plant_rhs(tn + 0.5 * dt, xs, hist, i, k, sig, pi, pf, pv, none, False, s_refs, k3,
-                      jac0, False, work)
-            for l in range(n):
-                xs[l] = hist[i, b, H_X, l] + dt * k3[l]
-            param_values(tn + dt, pi, pf, none, False, pv)
-            plant_rhs(tn + dt, xs, hist, i, k, sig, pi, pf, pv, none, False, s_refs, k4,
-                      jac0, False, work)
-            for l in range(n):
-                x1[l] = hist[i, b, H_X, l] + dt / 6.0 * (k1[l] + 2.0 * k2[l] + 2.0 * k3[l] + k4[l])
-        else:
-            for l in range(n):
-                x1[l] = hist[i, b, H_X, l] + dt * k1[l]
-            param_values(tn + dt, pi, pf, none, False, pv)
-        # derivatives at the new grid point: left (this step's sides), right (the next step's)
-        plant_rhs(tn + dt, x1, hist, i, k, sig, pi, pf, pv, none, False, s_refs, dxl,
-                  jac0, False, work)
-        if _needs_two_sided(tn + dt, pi, pf, pv, sig):
-            param_values(tn + 1.5 * dt, pi, pf, none, False, pv)
-            step_s_refs(tn + 1.5 * dt, pi, pf, pv, s_refs2)
-            param_values(tn + dt, pi, pf, none, False, pv)
-            # lookups up to t_k+1 are interpolations once the point is stored
-            history_push(hist, i, k + 1, x1, dxl, dxl, pi, pf)
-            plant_rhs(tn + dt, x1, hist, i, k + 1, sig, pi, pf, pv, none, False, s_refs2, dxr,
-                      jac0, False, work)
-        else:
-            for l in range(n):
-                dxr[l] = dxl[l]
-        history_push(hist, i, k + 1, x1, dxl, dxr, pi, pf)
-        kstep[i] = k + 1
-        _observe(i, k + 1, hist, sig, pi, pf, pv, noise[i, (k + 1) % noise.shape[1]], out,
-                 theta[i], U > 0, work)
-    return out
+    return bad
 
 
 @_jit
+def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
+    """Advance the sub-envs where mask is true by one dt; theta (N, U) is the estimate each
+    holds over the step (checked: finite and within bounds, else nothing is changed).
+
+    method 0: classical RK4; 1: explicit Euler. Returns the (N, width) output rows."""
+    N = mask.shape[0]
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    U = _dim(pi, D_U)
+    out = np.full((N, 1 + 3 * n + 2 * p + U + n + U + 4), np.nan)
+    if _validate(mask, theta, pi, pf, out):
+        return out
+    jac0 = np.empty((1, 1))
+    work = work_all.reshape(-1)
+    row = work_all.shape[1]
+    flat_theta = theta.reshape(-1)
+    flat_sigs = sigs.reshape(-1)
+    flat_noise = noise.reshape(-1)
+    for i in range(N):
+        if mask[i]:
+            _step_one(i, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf, flat_noise,
+                      noise.shape[1], method, work, row, out, jac0)
+    return out
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
+    """`step_envs` with the sub-envs spread over the cores (large batches)."""
+    N = mask.shape[0]
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    U = _dim(pi, D_U)
+    out = np.full((N, 1 + 3 * n + 2 * p + U + n + U + 4), np.nan)
+    if _validate(mask, theta, pi, pf, out):
+        return out
+    jac0 = np.empty((1, 1))
+    work = work_all.reshape(-1)
+    row = work_all.shape[1]
+    flat_theta = theta.reshape(-1)
+    flat_sigs = sigs.reshape(-1)
+    flat_noise = noise.reshape(-1)
+    for i in nb.prange(N):
+        if mask[i]:
+            _step_one(i, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf, flat_noise,
+                      noise.shape[1], method, work, row, out, jac0)
+    return out
+
+
+@_hot
 def residual_and_jacobian(t, k, hist, i, sig, pi, pf, theta, xdot, pv, delta, jac, work):
     """Delta(t, theta) = x'(t) - f(t, theta) (32) and d Delta / d theta = -d f / d theta (35).
 
-    Evaluated at grid point k (t = k dt) of sub-env i's history; `xdot` (n,) is the derivative
-    to compare with (observed or differentiated), delta (n,), jac (n, U). Lookups take right
-    limits at discontinuities, like the observed x'(t)."""
+    Evaluated at grid point k (t = k dt) of sub-env i's history; sig (width,) the packed input;
+    theta (U,); `xdot` (n,) the derivative to compare with (observed or differentiated);
+    pv (P,) scratch; delta (n,) and jac (n, U) outputs; work scratch of at least
+    ``T*n + 2n + work_size`` floats. Lookups take right limits at discontinuities, like the
+    observed x'(t)."""
     n = _dim(pi, D_N)
     T = _dim(pi, D_T)
     U = _dim(pi, D_U)
     M = _dim(pi, D_M)
-    param_values(t, pi, pf, theta, True, pv)
-    s_refs = work[0 : max(T * n, 1)]
+    param_values_at(t, pi, pf, theta, 0, True, pv, 0)
+    sro = 0
+    fo = max(T * n, 1)
+    xso = fo + n
+    wo = xso + n
     for r in range(T * n):
-        s_refs[r] = t + 1.0
-    f = work[max(T * n, 1) : max(T * n, 1) + n]
-    wk = work[max(T * n, 1) + n :]
-    xs = hist[i, k % M, H_X, :]
-    plant_rhs(t, xs, hist, i, k, sig, pi, pf, pv, theta, True, s_refs, f, jac, True, wk)
+        work[sro + r] = t + 1.0
+    b = k % M
     for l in range(n):
-        delta[l] = xdot[l] - f[l]
+        work[xso + l] = hist[i, b, H_X, l]
+    plant_rhs(t, work, xso, hist, i, k, sig, 0, pi, pf, pv, 0, theta, 0, True, work, sro,
+              work, fo, jac, True, work, wo)
+    for l in range(n):
+        delta[l] = xdot[l] - work[fo + l]
         for c in range(U):
             jac[l, c] = -jac[l, c]
 
@@ -1198,15 +1359,26 @@ def eval_at_times(ks, hist, sig, pi, pf, theta, last, out_f, out_jac, work):
     T = _dim(pi, D_T)
     P = _dim(pi, D_P_)
     M = _dim(pi, D_M)
+    U = _dim(pi, D_U)
     dt = pf[_fseg(pi, FS_SCAL)]
     pv = np.empty(max(P, 1))
-    s_refs = np.empty(max(T * n, 1))
+    sro = 0
+    fo = max(T * n, 1)
+    xso = fo + n
+    wo = xso + n
+    jac = np.empty((n, max(U, 1)))
     for a in range(ks.shape[0]):
         k = ks[a]
         t = k * dt
-        param_values(t, pi, pf, theta, True, pv)
+        param_values_at(t, pi, pf, theta, 0, True, pv, 0)
         for r in range(T * n):
-            s_refs[r] = t + 1.0
-        xs = hist[0, k % M, H_X, :]
-        plant_rhs(t, xs, hist, 0, last, sig, pi, pf, pv, theta, True, s_refs, out_f[a],
-                  out_jac[a], True, work)
+            work[sro + r] = t + 1.0
+        b = k % M
+        for l in range(n):
+            work[xso + l] = hist[0, b, H_X, l]
+        plant_rhs(t, work, xso, hist, 0, last, sig, 0, pi, pf, pv, 0, theta, 0, True, work, sro,
+                  work, fo, jac, True, work, wo)
+        for l in range(n):
+            out_f[a, l] = work[fo + l]
+            for c in range(U):
+                out_jac[a, l, c] = jac[l, c]

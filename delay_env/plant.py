@@ -25,6 +25,9 @@ METHODS = {"rk4": 0, "euler": 1}
 #: observation-noise rows drawn at a time per sub-env
 NOISE_BLOCK = 1024
 
+#: batch size from which a step runs its sub-envs in parallel threads
+PARALLEL_FROM = 64
+
 
 def input_capacity(scenario: Scenario) -> tuple[int, int]:
     """(sines, jumps) per channel that any realisation of the scenario's input fits in."""
@@ -89,10 +92,12 @@ class Plant:
         self.noise_std = scenario.measurement.noise_std
         block = NOISE_BLOCK if self.noise_std > 0 else 1
         self.noise = np.zeros((N, block, 2 * n))
-        self.work = np.zeros((N, core.work_size(scenario) + 2 * p + len(scenario.terms) * n + 2 * n + 8))
+        self.work = np.zeros((N, core.work_row_size(scenario)))
         self.layout = core.OutputLayout(n, p, U)
         self.n_steps = scenario.n_steps
         self._all = np.ones(N, dtype=bool)
+        # large batches spread their sub-envs over the cores
+        self._step = core.step_envs_parallel if N >= PARALLEL_FROM else core.step_envs
 
     # -- episode control -----------------------------------------------------------------
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
@@ -127,9 +132,9 @@ class Plant:
                 saved = [(i, rngs[i].bit_generator.state, self.noise[i].copy()) for i in due]
                 for i in due:
                     self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
-        out = core.step_envs(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
-                             self.noise, self._method_code, self.work)
-        if saved is not None and (out[:, self.layout.code] != 0.0).any():
+        out = self._step(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
+                         self.noise, self._method_code, self.work)
+        if saved is not None and (out[:, self.layout.code] > 0.0).any():
             for i, state, block_values in saved:
                 rngs[i].bit_generator.state = state
                 self.noise[i] = block_values

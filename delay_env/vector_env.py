@@ -84,6 +84,7 @@ class DelayIdVectorEnv(VectorEnv):
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._guess: dict = {}
         self.models: list[dict | None] = [None] * self.num_envs
+        self._last_rows = np.full((self.num_envs, lay.width), np.nan)
 
     def log_metadata(self) -> dict[str, Any]:
         sc = self.scenario
@@ -132,9 +133,11 @@ class DelayIdVectorEnv(VectorEnv):
             for i in np.flatnonzero(mask):
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
         self._guess = opts.get("guess", {})
-        rows = np.full((self.num_envs, self._lay.width), np.nan)
+        # sub-envs outside the mask keep their last observation (as Gymnasium's SyncVectorEnv)
+        rows = self._last_rows.copy()
         infos: dict = {}
         self._reset_rows(mask, rows, infos)
+        self._last_rows = rows
         return self._observation(rows), infos
 
     def step(self, actions):
@@ -147,7 +150,7 @@ class DelayIdVectorEnv(VectorEnv):
         to_reset = self._needs_reset
         stepping = ~to_reset
         rows = self._plant.step(actions, self._rngs, stepping)
-        bad = np.flatnonzero(rows[:, lay.code] != 0.0)
+        bad = np.flatnonzero(rows[:, lay.code] > 0.0)  # NaN rows: sub-envs not stepped
         if bad.size:
             i = int(bad[0])
             col = int(rows[i, lay.code_col])
@@ -167,6 +170,7 @@ class DelayIdVectorEnv(VectorEnv):
             infos["_diverged"] = terminations.copy()
         self._needs_reset = terminations | truncations
         rewards = np.where(stepping, rows[:, lay.reward], 0.0)
+        self._last_rows = rows
         return self._observation(rows), rewards, terminations, truncations, infos
 
     def close_extras(self, **kwargs):

@@ -30,11 +30,11 @@ from delay_env.core import (
     _dim,
     _fseg,
     _iseg,
-    history_prefix,
+    history_prefix_at,
     history_push,
-    history_value,
-    input_prefix,
-    input_value,
+    history_value_at,
+    input_prefix_at,
+    input_value_at,
     param_values,
     residual_and_jacobian,
 )
@@ -67,14 +67,12 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
     ec0 = _fseg(pi, FS_EC)
     p2c0 = _iseg(pi, IS_P2COL)
     w = n + p
-    ps0 = work[0:w]  # P0 at t - d  (x then u)
-    ps1 = work[w : 2 * w]
-    pm0 = work[2 * w : 3 * w]  # P0 at -d
-    pm1 = work[3 * w : 4 * w]
-    ys = work[4 * w : 5 * w]  # y(t - d)
-    dys = work[5 * w : 6 * w]
-    ym = work[6 * w : 7 * w]  # y(-d)
-    dym = work[7 * w : 8 * w]
+    ps0 = 0  # P0 at t - d (x then u) at work[ps0:], P1 at work[ps1:]
+    ps1 = w
+    pm0 = 2 * w  # P0, P1 at -d
+    pm1 = 3 * w
+    ys = 4 * w  # x(t - d), x'(t - d), then u, u'
+    ym = 6 * w  # ... at -d
     for j in range(n):
         delta[j] = x_now[j] - x0[j]
         for c in range(U):
@@ -88,25 +86,27 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
             didx = pi[tdidx0 + r]
             d = pv[didx] if didx >= 0 else pf[tdval0 + r]
             s = t - d
-            history_prefix(hist, i, k, s, pi, pf, ps0[0:n], ps1[0:n])
-            history_prefix(hist, i, k, -d, pi, pf, pm0[0:n], pm1[0:n])
-            history_value(hist, i, k, s, s + 1.0, pi, pf, ys[0:n], dys[0:n])
-            history_value(hist, i, k, -d, -d + 1.0, pi, pf, ym[0:n], dym[0:n])
+            history_prefix_at(hist, i, k, s, pi, pf, work, ps0, ps1)
+            history_prefix_at(hist, i, k, -d, pi, pf, work, pm0, pm1)
+            history_value_at(hist, i, k, s, s + 1.0, pi, pf, work, ys)
+            history_value_at(hist, i, k, -d, -d + 1.0, pi, pf, work, ym)
             if p > 0:
-                input_prefix(sig, s, pi, pf, ps0[n:w], ps1[n:w])
-                input_prefix(sig, -d, pi, pf, pm0[n:w], pm1[n:w])
-                input_value(sig, s, s + 1.0, pi, pf, ys[n:w], dys[n:w])
-                input_value(sig, -d, -d + 1.0, pi, pf, ym[n:w], dym[n:w])
+                input_prefix_at(sig, 0, s, pi, pf, work, ps0 + n, ps1 + n)
+                input_prefix_at(sig, 0, -d, pi, pf, work, pm0 + n, pm1 + n)
+                input_value_at(sig, 0, s, s + 1.0, pi, pf, work, ys + 2 * n)
+                input_value_at(sig, 0, -d, -d + 1.0, pi, pf, work, ym + 2 * n)
             ftilde = 0.0
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
-                yc = col + n if pi[eisb0 + e] == 1 else col
+                is_b = pi[eisb0 + e] == 1
+                yc = col + n if is_b else col  # index among (x, u) prefix sums
+                vc = 2 * n + col if is_b else col  # index among (x, x', u, u') values
                 idx = pi[eidx0 + e]
                 c = pf[ec0 + e]
                 val = c * pv[idx] if idx >= 0 else c
-                integral = ps0[yc] - pm0[yc]  # int_0^t y(xi - d) dxi
+                integral = work[ps0 + yc] - work[pm0 + yc]  # int_0^t y(xi - d) dxi
                 delta[j] -= val * integral
-                ftilde += val * (ys[yc] - ym[yc])
+                ftilde += val * (work[ys + vc] - work[ym + vc])
                 if idx >= 0:
                     colp = pi[p2c0 + idx]
                     if colp >= 0:

@@ -671,19 +671,13 @@ def test_kernel_of_the_input_against_quadrature(name):
         assert abs(tr.xdot[k, 0] - total) <= 1e-12, (t, tr.xdot[k, 0], total)
 
 
-SMALL_OMEGA_BUG = (
-    "core.input_prefix: the closed forms (cos(ph) - cos(w s + ph)) / w and "
-    "(sin(w s + ph) - sin(ph)) / w**2 - s cos(w s + ph) / w cancel catastrophically for a small "
-    "nonzero omega (absolute error ~ eps / w**2: 3e-9 at w = 1e-5, 56 at w = 1e-9) and raise "
-    "ZeroDivisionError when w * w underflows to 0 (w = 1e-200); only w == 0 is special-cased"
-)
 
 
 @pytest.mark.parametrize("omega", [
     1.0,
-    pytest.param(1e-5, marks=pytest.mark.xfail(strict=True, reason=SMALL_OMEGA_BUG)),
-    pytest.param(1e-9, marks=pytest.mark.xfail(strict=True, reason=SMALL_OMEGA_BUG)),
-    pytest.param(1e-200, marks=pytest.mark.xfail(strict=True, reason=SMALL_OMEGA_BUG)),
+    1e-5,
+    1e-9,
+    1e-200,
     0.0,
 ])
 def test_kernel_of_a_slow_sine_input(omega):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from delay_env import DelayIdEnv, DelayIdVectorEnv, load_scenario
@@ -28,16 +28,6 @@ MAX_STEPS = 300
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def slow_sine_input(d) -> bool:
-    """A multisine with 0 < |omega| < 1e-3 and p > 0 (its kernel quadrature is the known bug
-    ``test_core.SMALL_OMEGA_BUG``, tested there; skipped here until it is fixed)."""
-    table = d.get("input") or {}
-    if table.get("kind") != "multisine":
-        return False
-    omegas = np.ravel(np.asarray(table.get("omega", []), dtype=float))
-    return bool(np.any((omegas != 0.0) & (np.abs(omegas) < 1e-3)))
-
-
 def random_action(env, rng):
     space = env.action_space
     return rng.uniform(space.low, space.high) if space.shape[0] else np.zeros(0)
@@ -50,7 +40,6 @@ def test_stable_scenarios_run_and_stay_finite(d, seed):
     """A few hundred steps of random in-bounds actions: no exception, no divergence, every
     observation, reward and info entry finite (the residual and error once an action was
     given), the time advancing by dt, and the observation inside its space."""
-    assume(not slow_sine_input(d))
     env = DelayIdEnv(d)
     obs, info = env.reset(seed=seed)
     assert env.observation_space.contains(obs)
@@ -80,7 +69,6 @@ def test_same_seed_same_episode_and_batch_equals_singles(d, seed):
     """Reset twice with one seed: identical episodes. A vector env of two sub-envs reset with
     `seed` equals single envs reset with seed and seed + 1, step for step (within the first
     episode)."""
-    assume(not slow_sine_input(d))
     steps = min(100, load_scenario(d).n_steps)
     rng = np.random.default_rng(seed)
     env = DelayIdEnv(d)

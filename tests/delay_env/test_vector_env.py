@@ -53,13 +53,6 @@ def mixed_blowup_dict() -> dict:
     }
 
 
-#: the vector env bug the xfail markers below point at (reported to the core's owner)
-NAN_CODE_BUG = (
-    "vector_env.DelayIdVectorEnv.step: `bad = np.flatnonzero(rows[:, lay.code] != 0.0)` also "
-    "flags the rows core.step_envs leaves NaN (sub-envs awaiting autoreset; every other row "
-    "when it rejects an action), so every autoreset step raises 'cannot convert float NaN to "
-    "integer', and a bad action in sub-env i > 0 gets that message instead of naming it"
-)
 
 
 def actions_for(space, rng):
@@ -137,7 +130,6 @@ def test_make_vec_gives_the_native_vector_env():
         venv.close()
 
 
-@pytest.mark.xfail(strict=True, reason=NAN_CODE_BUG)
 @pytest.mark.parametrize("noise_std", [0.0, 0.05], ids=["random_input", "noisy"])
 def test_vector_equals_single_envs_with_autoreset(noise_std):
     """example2 (a smooth random input drawn per sub-env from its seed), 0.2 s episodes
@@ -152,7 +144,6 @@ def test_vector_equals_single_envs_long_noisy_episode():
     compare_with_singles(example2_dict(10.0, 0.05), 2, 3, 1100)
 
 
-@pytest.mark.xfail(strict=True, reason=NAN_CODE_BUG)
 def test_vector_equals_single_envs_through_divergence():
     """Sub-envs that diverge end with terminated (and infos["diverged"]) on the same step as
     their single envs, are reset on the next step, and go on matching; others run to
@@ -161,7 +152,6 @@ def test_vector_equals_single_envs_through_divergence():
     assert autoresets >= 6
 
 
-@pytest.mark.xfail(strict=True, reason=NAN_CODE_BUG)
 def test_diverged_infos_and_masks():
     venv = gym.make_vec("delay_env/DelayID-v0", num_envs=3, scenario=blowup_dict())
     venv.reset(seed=0)
@@ -250,10 +240,8 @@ def test_vector_bad_action_with_noise_changes_nothing():
 
 @pytest.mark.parametrize("bad, names", [
     ("first", "sub-env 0: action.0. .h1. is inf"),
-    pytest.param("nan", "sub-env 2: action.0. .h1. is nan",
-                 marks=pytest.mark.xfail(strict=True, reason=NAN_CODE_BUG)),
-    pytest.param("below", "sub-env 1: action.1. .h2. = -1.0 is outside",
-                 marks=pytest.mark.xfail(strict=True, reason=NAN_CODE_BUG)),
+    pytest.param("nan", "sub-env 2: action.0. .h1. is nan"),
+    pytest.param("below", "sub-env 1: action.1. .h2. = -1.0 is outside"),
     ("shape", "shape"),
 ])
 def test_vector_bad_action_message_names_the_sub_env(bad, names):
