@@ -87,9 +87,18 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
             d = pv[didx] if didx >= 0 else pf[tdval0 + r]
             s = t - d
             history_prefix_at(hist, i, k, s, pi, pf, work, ps0, ps1)
-            history_prefix_at(hist, i, k, -d, pi, pf, work, pm0, pm1)
             history_value_at(hist, i, k, s, s + 1.0, pi, pf, work, ys)
-            history_value_at(hist, i, k, -d, -d + 1.0, pi, pf, work, ym)
+            # values at -d <= 0 come from the initial function and x(0) (the ring buffer no
+            # longer holds t = 0 once it has wrapped)
+            if d > 0.0:
+                history_prefix_at(hist, i, k, -d, pi, pf, work, pm0, pm1)
+                history_value_at(hist, i, k, -d, -d + 1.0, pi, pf, work, ym)
+            else:
+                for l in range(n):
+                    work[pm0 + l] = 0.0
+                    work[pm1 + l] = 0.0
+                    work[ym + l] = x0[l]
+                    work[ym + n + l] = 0.0
             if p > 0:
                 input_prefix_at(sig, 0, s, pi, pf, work, ps0 + n, ps1 + n)
                 input_prefix_at(sig, 0, -d, pi, pf, work, pm0 + n, pm1 + n)
@@ -195,6 +204,7 @@ def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
 def sliding_mode_update(
     x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
     law, disc, eps, low, high, row_cols, x0, dt, work, delta_out, samples, spacing,
+    alpha, ebar, gbar,
 ):
     """One observation for every sub-env: push it into the history, then update theta.
 
@@ -206,6 +216,11 @@ def sliding_mode_update(
     row_cols : (n, U) 1 where Algorithm B keeps a per-equation copy of column c in row j.
     samples, spacing : the switching function is stacked at `samples` grid points `spacing`
         steps apart (samples = 1: the paper's instantaneous Delta; Algorithm B always uses 1).
+    alpha, ebar (N, samples*n), gbar (N, samples*n, U): the residual filter. Each step's
+        linearisation Delta(theta) ~ e + G theta (e = Delta(theta_k) - G theta_k) is averaged,
+        ebar <- (1 - alpha) ebar + alpha e, gbar likewise, and the law uses ebar + gbar theta and
+        gbar: measurement noise averages out without the lag a filter on x would add.
+        alpha = 1: no filter.
     Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
     """
     N = x_obs.shape[0]
@@ -304,6 +319,20 @@ def sliding_mode_update(
                 delta_s[m * n + a] = delta[a]
                 for c in range(U):
                     jac_s[m * n + a, c] = jac[a, c]
+        if alpha < 1.0:
+            first = k == 1
+            for r in range(samples * n):
+                e = delta_s[r]
+                for c in range(U):
+                    e -= jac_s[r, c] * theta[i, c]
+                ebar[i, r] = e if first else (1.0 - alpha) * ebar[i, r] + alpha * e
+                filtered = ebar[i, r]
+                for c in range(U):
+                    g = jac_s[r, c]
+                    gbar[i, r, c] = g if first else (1.0 - alpha) * gbar[i, r, c] + alpha * g
+                    jac_s[r, c] = gbar[i, r, c]
+                    filtered += gbar[i, r, c] * theta[i, c]
+                delta_s[r] = filtered
         for j in range(n):
             delta_out[i, j] = delta_s[j]
         _rates(jac_s, gain, auto, gscale[i], decay, U, samples * n, rate)

@@ -35,7 +35,7 @@ is projected onto its [min, max] instead, so an estimate on a bound moves inward
 **Gains.** ``gain`` is L of (36): one value or one per unknown, in the unknown's unit per unit of
 <g, sign Delta>. Left at None, the gains are normalised by the signals' scale:
 L_c = rate * (max_c - min_c) / G_c(t), with G_c(t) a slowly decaying peak (time constant
-``scale_memory`` seconds, default max(1 s, h_max)) of sum_j |d Delta_j / d theta_c|. Then no
+``scale_memory`` seconds, default max(5 s, 2 h_max)) of sum_j |d Delta_j / d theta_c|. Then no
 estimate moves faster than ``rate`` times its range per second, whatever the units or the size
 of x, and it moves at that speed where the data are most informative. The default rate is
 min(1, n/U)^2 per second for n equations and U unknowns.
@@ -85,7 +85,8 @@ class SlidingModeEstimator(Estimator):
         1e-3 times the scale of x'(0).
     scale_memory : float, optional
         Seconds over which the sensitivity scale of the normalised gains decays. None:
-        max(1, h_max).
+        max(5 s, 2 h_max): slow enough that an estimate stops moving when the excitation
+        dies out (then only noise would drive it).
     differentiator : {"difference", "levant"}
         Derivative source when x' is not observed (Algorithm C ignores it).
     filter_time : float
@@ -98,6 +99,11 @@ class SlidingModeEstimator(Estimator):
         spread over the last `window` seconds, so the sliding surface pins every unknown
         down. None: max(1 s, h_max / 2) when U > n, else 0 (the paper's instantaneous Delta).
         0 always uses the instantaneous Delta. Algorithm B uses its per-equation Delta_j.
+    residual_filter : float, optional
+        Time constant, seconds, of the average of the linearised switching function
+        (Delta(theta) ~ e + G theta, e and G averaged exponentially): measurement noise
+        averages out, and unlike a filter on x it adds no lag (no delay bias). None: 0 for
+        noise-free measurements, else 0.1 s (the model states the noise level). 0: off.
     """
 
     #: the law used by the compiled update
@@ -118,6 +124,7 @@ class SlidingModeEstimator(Estimator):
         filter_time: float = 0.0,
         levant_c: float | None = None,
         window: float | None = None,
+        residual_filter: float | None = None,
     ):
         self.gain = gain
         self.rate = rate
@@ -128,6 +135,7 @@ class SlidingModeEstimator(Estimator):
         self.filter_time = filter_time
         self.levant_c = levant_c
         self.window = window
+        self.residual_filter = residual_filter
 
     @classmethod
     def _unit_test_params(cls) -> Iterable[dict[str, Any]]:
@@ -155,6 +163,10 @@ class SlidingModeEstimator(Estimator):
                 raise ValueError(
                     f"{self.name}: gain must be one value or {U} values >= 0, got {self.gain!r}"
                 )
+        if self.residual_filter is not None and not (self.residual_filter >= 0):
+            raise ValueError(
+                f"{self.name}: residual_filter must be >= 0 seconds, got {self.residual_filter!r}"
+            )
         if self.window is not None and not (self.window >= 0):
             raise ValueError(f"{self.name}: window must be >= 0 seconds, got {self.window!r}")
         for label in ("boundary_layer", "scale_memory", "levant_c"):
@@ -222,7 +234,7 @@ class SlidingModeEstimator(Estimator):
             self._gain = np.broadcast_to(np.asarray(self.gain, dtype=np.float64), (U,)).copy()
             self._auto = False
         self._gscale = np.zeros((N, U))
-        memory = self.scale_memory or max(1.0, sc.h_max)
+        memory = self.scale_memory or max(5.0, 2.0 * sc.h_max)
         self._decay = math.exp(-dt / memory)
         self._disc = _DISCRETIZATIONS[self.discretization]
         self._measured_xdot = bool(sc.measurement.xdot)
@@ -250,6 +262,12 @@ class SlidingModeEstimator(Estimator):
         self._theta_rows = np.repeat(self._theta[:, None, :], n, axis=1)
         self._row_cols = self._per_equation_columns(sc)
         self._delta = np.full((N, n), np.nan)
+        tau = self.residual_filter
+        if tau is None:
+            tau = 0.1 if sc.measurement.noise_std > 0 else 0.0
+        self._alpha = dt / (tau + dt)
+        self._ebar = np.zeros((N, samples * n))
+        self._gbar = np.zeros((N, samples * n, U))
         return self._theta.copy()
 
     def _per_equation_columns(self, sc: Scenario) -> np.ndarray:
@@ -283,7 +301,8 @@ class SlidingModeEstimator(Estimator):
             x, xd, self._hist, self._kstep, self._sigs, self._pi, self._pf, self._theta,
             self._theta_rows, self._gain, self._auto, self._gscale, self._decay, self._law,
             self._disc, self._eps, self._low, self._high, self._row_cols, self._x0, self._dt,
-            self._work, self._delta, self._samples, self._spacing,
+            self._work, self._delta, self._samples, self._spacing, self._alpha, self._ebar,
+            self._gbar,
         )
         if bad >= 0:
             key = "x" if not np.isfinite(x[bad]).all() else "xdot"
