@@ -62,8 +62,17 @@ def _check_scenarios() -> list[Scenario]:
         "unknown": {"a": {"min": -3.0, "max": 0.0}, "b": {"min": 0.0, "max": 4.0},
                     "h": {"min": 0.0, "max": 0.6}},
     }
+    input_delay = {
+        "name": "check_input_delay", "dt": 0.01, "duration": 1.0,
+        "params": {"a": -1.0, "b": 2.0, "h": 0.3},
+        "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
+        "input": {"kind": "smooth_random", "amplitude": 1.0},
+        "initial": {"past": [0.0], "x0": [0.5]},
+        "unknown": {"h": {"min": 0.0, "max": 0.6}},
+    }
     short = lambda name: dataclasses.replace(load_scenario(name), duration=1.0)  # noqa: E731
-    return [short("example1"), short("example2"), load_scenario(joint), load_scenario(kernel)]
+    return [short("example1"), short("example2"), load_scenario(joint), load_scenario(input_delay),
+            load_scenario(kernel)]
 
 
 def check_cases(seed: int = 3) -> list[CheckCase]:
