@@ -1,0 +1,834 @@
+"""Comparison loops: estimators x scenarios x seeds (x parameter grids), locally or on Ray.
+
+Every cell of the comparison (one scenario variant, one estimator with one parameter set, all
+seeds) is one vector env and one batched estimator (`runner.run_batch`): N seeds cost one
+estimator object, not N Python loops. Cells are independent, so they run one after the other,
+in local processes (``workers``) or as Ray tasks (``ray``), with identical results.
+
+    >>> from estimators.compare import compare
+    >>> table = compare(["example1"], ["algorithm_a", "least_squares"], seeds=4,
+    ...                 grid={"measurement.noise_std": [0.0, 0.01]}, out="results")  # doctest: +SKIP
+
+The table has one row per (scenario variant, estimator, parameter set, seed): see `COLUMNS`.
+``out`` gets ``results.csv``, ``results.parquet``, ``summary.md`` (median and inter-quartile
+range per estimator and scenario) and, per scenario, ``plots/<scenario>_estimates.png`` (the
+estimate against time, median and 10-90 % band over seeds, truth dashed) and
+``plots/<scenario>_errors.png`` (the normalised error against time, log scale).
+
+Grid and setting keys
+---------------------
+A key is an estimator parameter (``gain``), a scenario override written as the path of the
+key in the scenario file (``measurement.noise_std``, ``dt``, ``params.h``,
+``unknown.h.guess``, ``input.amplitude``; ``scenario.`` may prefix it), or ``method`` (the
+env's integrator, ``"rk4"`` or ``"euler"``). ``estimator.`` forces the estimator reading. An
+estimator parameter applies to the estimators that have it; for the others the grid point
+collapses (their cells are not repeated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import baselines as _baselines  # noqa: F401  (registers the baselines)
+from .base import Estimator, NotApplicable, estimator_class
+
+__all__ = ["compare", "Cell", "run_cell", "add_compare_parser", "UsageError", "COLUMNS",
+           "summary_table"]
+
+#: first components of a key that make it a scenario override
+SCENARIO_KEYS = frozenset({
+    "dt", "duration", "states", "inputs", "description", "params", "terms", "kernels", "forcing",
+    "input", "initial", "measurement", "unknown",
+})
+
+#: the integrators of the env
+METHODS = ("rk4", "euler")
+
+#: columns every row has (per-unknown columns ``final_error_<u>``, ``abs_error_<u>``,
+#: ``estimate_<u>``, ``truth_<u>`` follow)
+COLUMNS = (
+    "scenario", "estimator", "params", "overrides", "seed", "applicable", "status", "reason",
+    "t_converged", "final_error", "iae", "chattering", "diverged", "steps_per_second",
+    "wall_seconds", "dt", "duration", "unknowns",
+)
+
+#: columns that depend on the machine, not on the computation
+TIMING_COLUMNS = ("steps_per_second", "wall_seconds")
+
+#: time points kept per cell for the plots
+PLOT_POINTS = 400
+
+
+class UsageError(ValueError):
+    """A bad argument of ``delay-id compare`` / ``delay-id figures``: one line, exit code 2."""
+
+
+# =========================================================================================
+# Cells
+# =========================================================================================
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One unit of work: a scenario variant, an estimator and its parameters, all seeds.
+
+    Attributes
+    ----------
+    index : int
+        Position in the comparison (rows come out in this order).
+    scenario : Scenario
+        With the overrides applied.
+    estimator : str
+        Registered name.
+    params : dict
+        Estimator parameters given explicitly (the rest are defaults).
+    overrides : dict
+        Scenario overrides and ``method``, as given.
+    seeds : tuple of int
+    method : str
+    log_dir : str or None
+    """
+
+    index: int
+    scenario: Any
+    estimator: str
+    params: Mapping[str, Any]
+    overrides: Mapping[str, Any]
+    seeds: tuple[int, ...]
+    method: str = "rk4"
+    log_dir: str | None = None
+
+
+def _json(value: Mapping[str, Any]) -> str:
+    def default(v):
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        if isinstance(v, (np.integer, np.floating)):
+            return v.item()
+        return str(v)
+
+    return json.dumps(dict(value), sort_keys=True, default=default)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text).strip("_")[:60]
+
+
+def _cell_dir(base: str, cell_scenario: str, estimator: str, params: Mapping, overrides: Mapping) -> str:
+    label = estimator
+    extra = {**dict(params), **dict(overrides)}
+    if extra:
+        text = _json(extra)
+        digest = hashlib.sha1(text.encode()).hexdigest()[:8]
+        pairs = "_".join(f"{k}={v}" for k, v in sorted(extra.items()))
+        label = f"{estimator}__{_slug(pairs)}__{digest}"
+    return str(Path(base) / _slug(cell_scenario) / label)
+
+
+def _quantiles(values: np.ndarray) -> np.ndarray:
+    """10 %, 50 % and 90 % over axis 1 of (T, N, U), NaN-aware: (3, T, U)."""
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanquantile(values, [0.1, 0.5, 0.9], axis=1)
+
+
+def _applicability(sc, est: Estimator, seed: int, method: str) -> str | None:
+    """The NotApplicable reason, or None: one sub-env's reset, before any log file exists."""
+    from delay_env import DelayIdVectorEnv
+
+    venv = DelayIdVectorEnv(1, sc, method=method)
+    _, infos = venv.reset(seed=[seed])
+    try:
+        est.clone().reset(list(infos["model"]), seed=seed)
+    except NotApplicable as exc:
+        return str(exc)
+    return None
+
+
+def run_cell(cell: Cell) -> dict[str, Any]:
+    """Run one cell; returns ``{"index", "rows", "series"}`` (rows: list of dicts, one per seed;
+    series: what the plots need, or None). Never raises for a cell that does not apply
+    (status "not applicable") or fails (status "error", the exception in ``reason``)."""
+    from . import make
+    from .runner import run_batch
+
+    sc = cell.scenario
+    names = sc.unknown_names
+    base = {
+        "scenario": sc.name, "estimator": cell.estimator, "params": _json(cell.params),
+        "overrides": _json(cell.overrides), "dt": sc.dt, "duration": sc.duration,
+        "unknowns": ",".join(names),
+    }
+    start = time.perf_counter()
+
+    def failed(status: str, reason: str) -> dict[str, Any]:
+        rows = []
+        for seed in cell.seeds:
+            row = {**base, "seed": int(seed), "applicable": status != "not applicable",
+                   "status": status, "reason": reason, "t_converged": math.nan,
+                   "final_error": math.nan, "iae": math.nan, "chattering": math.nan,
+                   "diverged": False, "steps_per_second": math.nan,
+                   "wall_seconds": time.perf_counter() - start}
+            for u in names:
+                row.update({f"final_error_{u}": math.nan, f"abs_error_{u}": math.nan,
+                            f"estimate_{u}": math.nan, f"truth_{u}": math.nan})
+            rows.append(row)
+        return {"index": cell.index, "rows": rows, "series": None}
+
+    try:
+        est = make(cell.estimator, **dict(cell.params))
+        reason = _applicability(sc, est, cell.seeds[0], cell.method)
+        if reason is not None:
+            return failed("not applicable", reason)
+        batch = run_batch(sc, est, list(cell.seeds), method=cell.method, log_dir=cell.log_dir)
+    except NotApplicable as exc:
+        return failed("not applicable", str(exc))
+    except Exception as exc:  # a failing cell must not end a long comparison
+        return failed("error", f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+    wall = time.perf_counter() - start
+    span = batch.high - batch.low
+    est_end, truth_end = batch.estimates[-1], batch.truths[-1]
+    abs_err = np.abs(est_end - truth_end)  # (N, U)
+    norm_err = abs_err / span
+    t_conv = batch.t_converged()
+    iae = batch.iae()
+    chat = (batch.chattering() / span).max(axis=1)
+    rows = []
+    for k, seed in enumerate(batch.seeds):
+        diverged = bool(batch.diverged[k])
+        row = {**base, "seed": int(seed), "applicable": True,
+               "status": "diverged" if diverged else "ok", "reason": "",
+               "t_converged": float(t_conv[k]), "final_error": float(norm_err[k].max()),
+               "iae": float(iae[k]), "chattering": float(chat[k]), "diverged": diverged,
+               "steps_per_second": float(batch.steps_per_second), "wall_seconds": wall}
+        for c, u in enumerate(names):
+            row.update({f"final_error_{u}": float(norm_err[k, c]),
+                        f"abs_error_{u}": float(abs_err[k, c]),
+                        f"estimate_{u}": float(est_end[k, c]),
+                        f"truth_{u}": float(truth_end[k, c])})
+        rows.append(row)
+    S = batch.times.size
+    idx = np.unique(np.linspace(0, S - 1, min(S, PLOT_POINTS)).round().astype(np.int64))
+    err = np.abs(batch.estimates[idx] - batch.truths[idx]) / span
+    series = {
+        "t": batch.times[idx], "estimate": _quantiles(batch.estimates[idx]),
+        "error": _quantiles(err), "truth": np.median(batch.truths[idx], axis=1),
+        "unknowns": list(names),
+    }
+    return {"index": cell.index, "rows": rows, "series": series}
+
+
+# =========================================================================================
+# Building the cells
+# =========================================================================================
+def _classify(key: str) -> tuple[str, str]:
+    """("scenario" | "estimator" | "method", key without its prefix)."""
+    if key.startswith("scenario."):
+        return "scenario", key[len("scenario."):]
+    if key.startswith("estimator."):
+        return "estimator", key[len("estimator."):]
+    if key == "method":
+        return "method", key
+    if key.split(".")[0] in SCENARIO_KEYS:
+        return "scenario", key
+    return "estimator", key
+
+
+def apply_overrides(scenario, overrides: Mapping[str, Any]):
+    """The scenario with ``path.to.key = value`` overrides applied (through its TOML dict, so
+    the result is validated like a file). Raises ValueError naming the key."""
+    from delay_env import load_scenario, scenario_to_dict
+
+    if not overrides:
+        return scenario
+    data = scenario_to_dict(scenario)
+    for key, value in overrides.items():
+        parts = key.split(".")
+        node: Any = data
+        for depth, part in enumerate(parts[:-1]):
+            if isinstance(node, list):
+                try:
+                    node = node[int(part)]
+                except (ValueError, IndexError):
+                    raise ValueError(f"{key}: {'.'.join(parts[:depth + 1])} is not an index of "
+                                     f"a list of {len(node)}") from None
+            else:
+                if part not in node:
+                    node[part] = {}
+                node = node[part]
+                if not isinstance(node, (dict, list)):
+                    raise ValueError(f"{key}: {'.'.join(parts[:depth + 1])} is not a table")
+        last = parts[-1]
+        if isinstance(node, list):
+            try:
+                node[int(last)] = value
+            except (ValueError, IndexError):
+                raise ValueError(f"{key}: {last} is not an index of a list of {len(node)}") from None
+        else:
+            node[last] = value
+    out = load_scenario(data)
+    return dataclasses.replace(out, origin=getattr(scenario, "origin", "<dict>"))
+
+
+def _estimator_specs(estimators) -> list[tuple[str, dict[str, Any]]]:
+    if isinstance(estimators, (str, Estimator)):
+        estimators = [estimators]
+    specs = []
+    for item in estimators:
+        if isinstance(item, Estimator):
+            specs.append((item.name, dict(item.get_params())))
+        elif isinstance(item, str):
+            estimator_class(item)
+            specs.append((item, {}))
+        elif isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str):
+            estimator_class(item[0])
+            specs.append((item[0], dict(item[1] or {})))
+        else:
+            raise TypeError(f"an estimator is a name, an Estimator or (name, params), got {item!r}")
+    return specs
+
+
+def _grid_points(grid: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    if not grid:
+        return [{}]
+    keys = list(grid)
+    values = []
+    for key in keys:
+        v = grid[key]
+        v = list(v) if isinstance(v, (list, tuple, np.ndarray)) else [v]
+        if not v:
+            raise ValueError(f"grid[{key!r}] has no values")
+        values.append(v)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+
+
+def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None, method="rk4") -> list[Cell]:
+    """The cells of a comparison, in the order their rows come out (scenarios, then grid points,
+    then estimators). Raises ValueError (bad key, override, parameter name) before any run."""
+    from delay_env.env import resolve_scenario
+
+    if isinstance(scenarios, (str, Path, dict)) or hasattr(scenarios, "unknown_names"):
+        scenarios = [scenarios]
+    scs = [resolve_scenario(s) for s in scenarios]
+    if not scs:
+        raise ValueError("compare needs at least one scenario")
+    specs = _estimator_specs(estimators)
+    if not specs:
+        raise ValueError("compare needs at least one estimator")
+    if isinstance(seeds, (int, np.integer)):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {seeds}")
+        seeds = tuple(range(int(seeds)))
+    else:
+        seeds = tuple(int(s) for s in seeds)
+        if not seeds:
+            raise ValueError("seeds is empty")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    points = _grid_points(grid)
+    for key in (grid or {}):
+        kind, name = _classify(key)
+        if kind == "estimator" and not any(name in estimator_class(e)._param_names()
+                                           for e, _ in specs):
+            raise ValueError(
+                f"grid key {key!r} is neither a scenario key nor a parameter of "
+                f"{', '.join(e for e, _ in specs)}"
+            )
+        if kind == "method":
+            bad = [v for v in _grid_points({key: grid[key]}) if v[key] not in METHODS]
+            if bad:
+                raise ValueError(f"grid key 'method': values must be in {METHODS}")
+    cells: list[Cell] = []
+    seen: set[tuple] = set()
+    variants: dict[tuple[int, str], Any] = {}
+    for s_idx, sc in enumerate(scs):
+        for point in points:
+            over = {_classify(k)[1]: v for k, v in point.items() if _classify(k)[0] == "scenario"}
+            run_method = point.get("method", method)
+            vkey = (s_idx, _json(over))
+            if vkey not in variants:
+                try:
+                    variants[vkey] = apply_overrides(sc, over)
+                except Exception as exc:
+                    raise ValueError(f"scenario {sc.name}: override {_json(over)}: {exc}") from None
+            variant = variants[vkey]
+            shown = dict(over)
+            if "method" in point:
+                shown["method"] = run_method
+            for name, base in specs:
+                valid = set(estimator_class(name)._param_names())
+                params = dict(base)
+                for k, v in point.items():
+                    kind, pname = _classify(k)
+                    if kind == "estimator" and pname in valid:
+                        params[pname] = v
+                bad = [k for k in params if k not in valid]
+                if bad:
+                    raise ValueError(f"{name}: unknown parameter(s) {', '.join(bad)}; its "
+                                     f"parameters are: {', '.join(sorted(valid)) or '(none)'}")
+                key = (s_idx, _json(shown), name, _json(params))
+                if key in seen:
+                    continue
+                seen.add(key)
+                cdir = None if log_dir is None else _cell_dir(str(log_dir), variant.name, name,
+                                                               params, shown)
+                cells.append(Cell(len(cells), variant, name, params, shown, seeds, run_method, cdir))
+    return cells
+
+
+# =========================================================================================
+# Running them
+# =========================================================================================
+def _bar(total: int, progress: bool, desc: str):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="cell", file=sys.stderr)
+
+
+def _run_local(cells: list[Cell], workers: int, bar) -> list[dict]:
+    results: dict[int, dict] = {}
+    if workers <= 1 or len(cells) <= 1:
+        for cell in cells:
+            if bar is not None:
+                bar.set_postfix_str(f"{cell.scenario.name} / {cell.estimator}", refresh=False)
+            results[cell.index] = run_cell(cell)
+            if bar is not None:
+                bar.update(1)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=ctx) as pool:
+            futures = [pool.submit(run_cell, cell) for cell in cells]
+            for fut in as_completed(futures):
+                res = fut.result()
+                results[res["index"]] = res
+                if bar is not None:
+                    bar.update(1)
+    return [results[c.index] for c in cells]
+
+
+def _run_ray(cells: list[Cell], address: str, bar) -> list[dict]:
+    try:
+        import ray as ray_module
+    except ImportError as exc:  # pragma: no cover - ray is an optional dependency
+        raise RuntimeError("ray is not installed: pip install 'delay-id[ray]'") from exc
+    started = False
+    if not ray_module.is_initialized():
+        if address in (None, "", "local"):
+            ray_module.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                            configure_logging=False)
+        else:
+            ray_module.init(address=address, log_to_driver=False, configure_logging=False)
+        started = True
+    try:
+        task = ray_module.remote(num_cpus=1)(run_cell)
+        pending = [task.remote(cell) for cell in cells]
+        results: dict[int, dict] = {}
+        while pending:
+            done, pending = ray_module.wait(pending, num_returns=1)
+            for ref in done:
+                res = ray_module.get(ref)
+                results[res["index"]] = res
+                if bar is not None:
+                    bar.update(1)
+        return [results[c.index] for c in cells]
+    finally:
+        if started:
+            ray_module.shutdown()
+
+
+def compare(
+    scenarios,
+    estimators,
+    seeds,
+    *,
+    grid: Mapping[str, Any] | None = None,
+    workers: int = 1,
+    ray: str | None = None,
+    log_dir=None,
+    out=None,
+    progress: bool = True,
+    method: str = "rk4",
+):
+    """Run estimators x scenarios x seeds (x grid) and return the results table.
+
+    Parameters
+    ----------
+    scenarios : scenario or sequence of scenarios
+        Built-in names, paths, parsed dicts or `Scenario` objects.
+    estimators : sequence
+        Registered names, `Estimator` instances (their parameters are used), or
+        ``(name, params)`` pairs.
+    seeds : int or sequence of int
+        n means seeds 0..n-1; every cell runs all of them in one vector env.
+    grid : dict, optional
+        key -> list of values; the comparison runs the product of all lists. Keys: estimator
+        parameters, scenario overrides (``measurement.noise_std``, ``dt``, ...) or ``method``
+        (see the module docstring). A single value is a fixed setting.
+    workers : int
+        Local processes (``concurrent.futures.ProcessPoolExecutor``, spawned); 1 runs in this
+        process.
+    ray : str, optional
+        Run the cells as Ray tasks instead: an address (``"auto"``, ``"ray://host:10001"``) or
+        ``"local"`` for a local cluster (``ray.init(num_cpus=2)``). Same rows as local runs.
+    log_dir : path, optional
+        Write each cell's episodes (.rrd and .mcap) to
+        ``log_dir/<scenario>/<estimator>[__<params>__<hash>]/``.
+    out : path, optional
+        Write ``results.csv``, ``results.parquet``, ``summary.md`` and ``plots/*.png`` there.
+    progress : bool
+        A progress bar over cells (tqdm, on stderr).
+    method : {"rk4", "euler"}
+        The env's integrator when the grid does not set ``method``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (scenario variant, estimator, parameter set, seed); columns `COLUMNS` and
+        per unknown ``final_error_<u>`` (normalised by max - min), ``abs_error_<u>``,
+        ``estimate_<u>``, ``truth_<u>``. ``t_converged`` is NaN when never (tolerance of
+        `metrics.tolerance`), ``final_error`` the largest normalised final error, ``iae`` the
+        integral of the mean normalised error (minus the env's return), ``chattering`` the
+        largest std of an estimate over the last 20 % divided by its range,
+        ``steps_per_second`` the cell's estimator throughput (sub-env steps per second).
+        A cell whose estimator does not apply has ``applicable`` False, ``status``
+        "not applicable" and the reason; one that failed has ``status`` "error".
+    """
+    import pandas as pd
+
+    if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    cells = build_cells(scenarios, estimators, seeds, grid=grid, log_dir=log_dir, method=method)
+    bar = _bar(len(cells), progress, "compare")
+    try:
+        if ray is not None:
+            results = _run_ray(cells, ray, bar)
+        else:
+            results = _run_local(cells, int(workers), bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [row for res in results for row in res["rows"]]
+    table = pd.DataFrame(rows)
+    ordered = [c for c in COLUMNS if c in table.columns]
+    table = table[ordered + [c for c in table.columns if c not in ordered]]
+    if out is not None:
+        write_outputs(table, results, cells, out)
+    return table
+
+
+# =========================================================================================
+# Outputs
+# =========================================================================================
+def _label(estimator: str, params: str, overrides: str) -> str:
+    extra = {**json.loads(params), **json.loads(overrides)}
+    if not extra:
+        return estimator
+    return estimator + " " + ", ".join(f"{k}={v}" for k, v in sorted(extra.items()))
+
+
+def _fmt(value: float, digits: int = 3) -> str:
+    if value is None or not np.isfinite(value):
+        return "-"
+    if value == 0.0:
+        return "0"
+    if abs(value) >= 1e4 or abs(value) < 1e-3:
+        return f"{value:.{digits - 1}e}"
+    return f"{value:.{digits}g}"
+
+
+def _median_iqr(values: np.ndarray) -> str:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "-"
+    q1, q2, q3 = np.quantile(v, [0.25, 0.5, 0.75])
+    return f"{_fmt(q2)} [{_fmt(q1)}, {_fmt(q3)}]"
+
+
+def summary_table(table) -> list[dict[str, Any]]:
+    """One record per (scenario, estimator, params, overrides): medians, quartiles, counts."""
+    records = []
+    keys = ["scenario", "overrides", "estimator", "params"]
+    for (scenario, overrides, estimator, params), group in table.groupby(keys, sort=False):
+        applicable = bool(group["applicable"].all())
+        status = group["status"].iloc[0] if (group["status"] == group["status"].iloc[0]).all() \
+            else ",".join(sorted(set(group["status"])))
+        rec = {"scenario": scenario, "estimator": estimator, "params": params,
+               "overrides": overrides, "label": _label(estimator, params, overrides),
+               "applicable": applicable, "status": status,
+               "reason": group["reason"].iloc[0] if not applicable or status == "error" else "",
+               "seeds": int(len(group)),
+               "converged": int(np.isfinite(group["t_converged"]).sum())}
+        for col in ("t_converged", "final_error", "iae", "chattering", "steps_per_second"):
+            v = group[col].to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            rec[f"{col}_median"] = float(np.median(v)) if v.size else None
+            rec[f"{col}_q1"] = float(np.quantile(v, 0.25)) if v.size else None
+            rec[f"{col}_q3"] = float(np.quantile(v, 0.75)) if v.size else None
+        records.append(rec)
+    return records
+
+
+def summary_markdown(table) -> str:
+    """The Markdown summary: per scenario variant, a table of the estimators."""
+    lines = ["# Comparison summary", "",
+             "Median [inter-quartile range] over seeds. t_converged: first time after which "
+             "every unknown stays within max(1 % of its truth, 0.1 % of its range) (converged "
+             "seeds / seeds). final error and IAE are normalised by each unknown's range; "
+             "chattering is the std of the estimate over the last 20 % over its range.", ""]
+    keys = ["scenario", "overrides"]
+    for (scenario, overrides), group in table.groupby(keys, sort=False):
+        title = scenario if overrides == "{}" else f"{scenario} {overrides}"
+        unknowns = group["unknowns"].iloc[0]
+        lines += [f"## {title}", "", f"unknowns: {unknowns}; seeds: {group['seed'].nunique()}", "",
+                  "| estimator | converged | t_converged (s) | final error | IAE (s) | "
+                  "chattering | steps/s |",
+                  "|---|---|---|---|---|---|---|"]
+        for (estimator, params), sub in group.groupby(["estimator", "params"], sort=False):
+            label = _label(estimator, params, "{}")
+            if not sub["applicable"].all():
+                reason = " ".join(str(sub["reason"].iloc[0]).split()).replace("|", "/")
+                lines.append(f"| {label} | not applicable: {reason} | | | | | |")
+                continue
+            if (sub["status"] == "error").all():
+                reason = " ".join(str(sub["reason"].iloc[0]).split()).replace("|", "/")
+                lines.append(f"| {label} | error: {reason} | | | | | |")
+                continue
+            conv = int(np.isfinite(sub["t_converged"]).sum())
+            sps = np.nanmedian(sub["steps_per_second"].to_numpy(dtype=float))
+            lines.append(
+                f"| {label} | {conv}/{len(sub)} | {_median_iqr(sub['t_converged'])} | "
+                f"{_median_iqr(sub['final_error'])} | {_median_iqr(sub['iae'])} | "
+                f"{_median_iqr(sub['chattering'])} | {_fmt(sps)} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path, path_err: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    unknowns = entries[0][1]["unknowns"]
+    U = len(unknowns)
+    for kind, path in (("estimate", path_est), ("error", path_err)):
+        fig, axes = plt.subplots(U, 1, figsize=(8, 2.6 * U + 0.6), sharex=True, squeeze=False)
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for e, (label, s) in enumerate(entries):
+            color = colors[e % len(colors)]
+            for c in range(U):
+                ax = axes[c, 0]
+                q = s[kind][:, :, c]
+                if kind == "error":
+                    q = np.maximum(q, 1e-12)
+                ax.plot(s["t"], q[1], color=color, lw=1.2, label=label if c == 0 else None)
+                ax.fill_between(s["t"], q[0], q[2], color=color, alpha=0.2, lw=0)
+        for c in range(U):
+            ax = axes[c, 0]
+            if kind == "estimate":
+                s0 = entries[0][1]
+                ax.plot(s0["t"], s0["truth"][:, c], "k--", lw=1, label="truth" if c == 0 else None)
+                ax.set_ylabel(unknowns[c])
+            else:
+                top = max(float(np.nanmax([np.nanmax(s["error"][2, :, c]) for _, s in entries])),
+                          1e-11)
+                ax.set_ylim(0.5e-12, 2.0 * top if np.isfinite(top) else 1.0)
+                ax.set_yscale("log")
+                ax.set_ylabel(f"|{unknowns[c]} error| / range")
+            ax.grid(True, alpha=0.3)
+        axes[-1, 0].set_xlabel("t (s)")
+        what = "Estimates (median, 10-90 % band over seeds)" if kind == "estimate" else \
+            "Normalised estimation error (median, 10-90 % band over seeds)"
+        axes[0, 0].set_title(f"{name}: {what}", fontsize=10)
+        axes[0, 0].legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+
+
+def write_outputs(table, results: list[dict], cells: list[Cell], out) -> list[Path]:
+    """Write results.csv, results.parquet, summary.md and the plots into `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "results.csv", out / "results.parquet", out / "summary.md"]
+    table.to_csv(files[0], index=False)
+    table.to_parquet(files[1], index=False)
+    files[2].write_text(summary_markdown(table), encoding="utf-8")
+    by_scenario: dict[str, list[tuple[str, dict]]] = {}
+    for cell, res in zip(cells, results):
+        if res["series"] is None:
+            continue
+        label = _label(cell.estimator, _json(cell.params), _json(cell.overrides))
+        by_scenario.setdefault(cell.scenario.name, []).append((label, res["series"]))
+    plots = out / "plots"
+    for name, entries in by_scenario.items():
+        # variants with other unknowns (an override of [unknown]) go to their own figure
+        first = entries[0][1]["unknowns"]
+        same = [e for e in entries if e[1]["unknowns"] == first]
+        plots.mkdir(exist_ok=True)
+        pe, pr = plots / f"{_slug(name)}_estimates.png", plots / f"{_slug(name)}_errors.png"
+        _plot_scenario(name, same, pe, pr)
+        files += [pe, pr]
+    return files
+
+
+# =========================================================================================
+# Command line: delay-id compare
+# =========================================================================================
+def _parse_value(text: str):
+    from .cli import parse_value
+
+    return parse_value(text)
+
+
+def _assignments(items: Sequence[str] | None, flag: str) -> list[tuple[str, str]]:
+    out = []
+    for item in items or []:
+        if "=" not in item:
+            raise UsageError(f"{flag} {item!r}: expected key=value")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise UsageError(f"{flag} {item!r}: empty key")
+        out.append((key, value))
+    return out
+
+
+def parse_compare_args(args) -> dict[str, Any]:
+    """The keyword arguments of `compare` from parsed ``delay-id compare`` arguments; raises
+    `UsageError` (what and where) for a bad one."""
+    import estimators as registry
+    from delay_env import ScenarioError
+    from delay_env.env import resolve_scenario
+
+    names = []
+    for name in args.estimator or []:
+        if name not in registry.available():
+            raise UsageError(f"--estimator {name}: unknown estimator; available: "
+                             f"{', '.join(registry.available())}")
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise UsageError("--estimator: give at least one estimator")
+    if args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}: must be >= 1")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be >= 1")
+    scenarios = []
+    for s in args.scenario:
+        try:
+            scenarios.append(resolve_scenario(s))
+        except ScenarioError as exc:
+            raise UsageError(f"SCENARIO {s}: {exc}") from None
+    params: dict[str, dict[str, Any]] = {n: {} for n in names}
+    grid: dict[str, list[Any]] = {}
+    for key, text in _assignments(args.set, "--set"):
+        value = _parse_value(text)
+        head, _, rest = key.partition(".")
+        if head in params and rest:
+            if rest not in estimator_class(head)._param_names():
+                raise UsageError(f"--set {key}={text}: {head} has no parameter {rest!r}; its "
+                                 f"parameters are: {', '.join(estimator_class(head)._param_names())}")
+            params[head][rest] = value
+            continue
+        kind, name = _classify(key)
+        if kind == "estimator":
+            takers = [n for n in names if name in estimator_class(n)._param_names()]
+            if not takers:
+                raise UsageError(f"--set {key}={text}: not a parameter of {', '.join(names)} "
+                                 "nor a scenario key")
+            for n in takers:
+                params[n][name] = value
+        else:
+            grid[key] = [value]
+    for key, text in _assignments(args.grid, "--grid"):
+        parts = [p for p in text.split(",")]
+        if not text.strip() or any(not p.strip() for p in parts):
+            raise UsageError(f"--grid {key}={text}: expected comma-separated values v1,v2,...")
+        grid[key] = [_parse_value(p.strip()) for p in parts]
+    try:
+        cells = build_cells(scenarios, [(n, params[n]) for n in names], args.seeds, grid=grid)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    del cells
+    return {"scenarios": scenarios, "estimators": [(n, params[n]) for n in names],
+            "seeds": args.seeds, "grid": grid or None, "workers": args.workers, "ray": args.ray,
+            "log_dir": args.log_dir, "out": args.out}
+
+
+def cmd_compare(args) -> int:
+    """``delay-id compare``: exit 0, 1 when a cell failed, 2 for a bad argument."""
+    from delay_env import ScenarioError
+
+    try:
+        kwargs = parse_compare_args(args)
+        out = Path(kwargs["out"])
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--out {out}: {exc.strerror or exc}") from None
+        table = compare(**kwargs, progress=not args.json)
+    except (UsageError, ScenarioError) as exc:
+        print(f"delay-id compare: {exc}", file=sys.stderr)
+        return 2
+    errors = table[table["status"] == "error"]
+    for (scenario, estimator), sub in errors.groupby(["scenario", "estimator"], sort=False):
+        print(f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}",
+              file=sys.stderr)
+    files = [str(out / f) for f in ("results.csv", "results.parquet", "summary.md")]
+    files += sorted(str(p) for p in (out / "plots").glob("*.png"))
+    if args.json:
+        print(json.dumps({"out": str(out), "rows": int(len(table)), "files": files,
+                          "summary": summary_table(table)}, default=float))
+    else:
+        print(summary_markdown(table))
+        for f in files:
+            print(f"wrote {f}")
+    return 1 if len(errors) else 0
+
+
+def add_compare_parser(subparsers) -> Any:
+    """Add ``delay-id compare`` to an argparse subparsers object; sets ``func``."""
+    p = subparsers.add_parser(
+        "compare",
+        help="estimators x scenarios x seeds (x grids): a results table, a summary and plots",
+        description="Run every estimator on every scenario for every seed (one vector env per "
+        "cell), locally or on Ray; write results.csv, results.parquet, summary.md and plots.",
+    )
+    p.add_argument("scenario", nargs="+", help="built-in names or paths to .toml files")
+    p.add_argument("--estimator", action="extend", nargs="+", required=True, metavar="NAME",
+                   help="one or more registered estimators (delay-id list)")
+    p.add_argument("--seeds", type=int, default=10, metavar="N", help="seeds 0..N-1 (10)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="an estimator parameter (NAME.key=value for one estimator) or a scenario "
+                   "override such as measurement.noise_std=0.01 (repeatable)")
+    p.add_argument("--grid", action="append", metavar="KEY=V1,V2,...",
+                   help="run every value (repeatable: the product of all grids)")
+    p.add_argument("--out", required=True, metavar="DIR", help="where results and plots go")
+    p.add_argument("--workers", type=int, default=1, metavar="K", help="local processes (1)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the cells as Ray tasks (no address: a local 2-CPU cluster)")
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="write every episode's .rrd and .mcap there")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_compare)
+    return p
