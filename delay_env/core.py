@@ -616,7 +616,7 @@ def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
         hist[i, b, H_XDR, l] = drs[dro + l]
 
 
-@_jit
+@_hot
 def history_push(hist, i, k, x, dxl, dxr, pi, pf):
     """Store grid point k with value x (n,) and left/right derivatives dxl, dxr (n,)."""
     history_push_at(hist, i, k, x, 0, dxl, 0, dxr, 0, pi, pf)
@@ -1321,34 +1321,42 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
 
 
 @_hot
-def residual_and_jacobian(t, k, hist, i, sig, pi, pf, theta, xdot, pv, delta, jac, work):
+def residual_and_jacobian_at(t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, pv, delta, jac,
+                             work, wo):
     """Delta(t, theta) = x'(t) - f(t, theta) (32) and d Delta / d theta = -d f / d theta (35).
 
-    Evaluated at grid point k (t = k dt) of sub-env i's history; sig (width,) the packed input;
-    theta (U,); `xdot` (n,) the derivative to compare with (observed or differentiated);
-    pv (P,) scratch; delta (n,) and jac (n, U) outputs; work scratch of at least
+    Evaluated at grid point k (t = k dt) of sub-env i's history, theta = th[tho:tho+U], the
+    packed input sig[so:], compared with the derivative xd[xdo:xdo+n] (observed or
+    differentiated); pv (P,) scratch; delta (n,) and jac (n, U) outputs; work[wo:] scratch of
     ``T*n + 2n + work_size`` floats. Lookups take right limits at discontinuities, like the
     observed x'(t)."""
     n = _dim(pi, D_N)
     T = _dim(pi, D_T)
     U = _dim(pi, D_U)
     M = _dim(pi, D_M)
-    param_values_at(t, pi, pf, theta, 0, True, pv, 0)
-    sro = 0
-    fo = max(T * n, 1)
+    param_values_at(t, pi, pf, th, tho, True, pv, 0)
+    sro = wo
+    fo = wo + max(T * n, 1)
     xso = fo + n
-    wo = xso + n
+    rhso = xso + n
     for r in range(T * n):
         work[sro + r] = t + 1.0
     b = k % M
     for l in range(n):
         work[xso + l] = hist[i, b, H_X, l]
-    plant_rhs(t, work, xso, hist, i, k, sig, 0, pi, pf, pv, 0, theta, 0, True, work, sro,
-              work, fo, jac, True, work, wo)
+    plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, pv, 0, th, tho, True, work, sro,
+              work, fo, jac, True, work, rhso)
     for l in range(n):
-        delta[l] = xdot[l] - work[fo + l]
+        delta[l] = xd[xdo + l] - work[fo + l]
         for c in range(U):
             jac[l, c] = -jac[l, c]
+
+
+@_hot
+def residual_and_jacobian(t, k, hist, i, sig, pi, pf, theta, xdot, pv, delta, jac, work):
+    """`residual_and_jacobian_at` with sig (width,), theta (U,), xdot (n,) and work whole."""
+    residual_and_jacobian_at(t, k, hist, i, sig, 0, pi, pf, theta, 0, xdot, 0, pv, delta, jac,
+                             work, 0)
 
 
 @_jit

@@ -35,29 +35,35 @@ from delay_env.core import (
     history_value_at,
     input_prefix_at,
     input_value_at,
+    history_push_at,
     param_values,
-    residual_and_jacobian,
+    param_values_at,
+    residual_and_jacobian_at,
 )
 
 _jit = nb.njit(cache=True, nogil=True)
+# no reference counting in the per-sub-env helpers (see `delay_env.core`)
+_hot = nb.njit(cache=True, nogil=True, _nrt=False)
 
 LAW_A, LAW_B, LAW_C = 0, 1, 2
 EXPLICIT, IMPLICIT, SATURATED = 0, 1, 2
 
 
-@_jit
-def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, jac, work):
+@_hot
+def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, jac, work, wo):
     """Algorithm C's switching function and its sensitivity, derivative-free.
 
     (55): Delta~(t) = x(t) - x(0) - sum_i int_0^t f_i(xi, h_i) dxi - int_0^t W
     (57): d Delta~ / d h_i = f~_i = A_i [x(t - h_i) - x(-h_i)] + B_i [u(t - h_i) - u(-h_i)]
     and d Delta~ / d a = -c int_0^t y(xi - h) dxi for an entry c*a of A or B.
-    The integrals are prefix sums of the history (O(1) per step)."""
+    The integrals are prefix sums of the history (O(1) per step). theta = th[tho:tho+U], the
+    packed input sig[so:], x0 (n,) the known x(0), scratch work[wo:] of 8 (n + p) floats."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
     U = _dim(pi, D_U)
-    param_values(t, pi, pf, theta, True, pv)
+    param_values_at(t, pi, pf, th, tho, True, pv, 0)
+    M = _dim(pi, core.D_M)
     tdidx0 = _iseg(pi, IS_TDIDX)
     tdval0 = _fseg(pi, FS_TDVAL)
     eoff0 = _iseg(pi, IS_EOFF)
@@ -67,14 +73,15 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
     ec0 = _fseg(pi, FS_EC)
     p2c0 = _iseg(pi, IS_P2COL)
     w = n + p
-    ps0 = 0  # P0 at t - d (x then u) at work[ps0:], P1 at work[ps1:]
-    ps1 = w
-    pm0 = 2 * w  # P0, P1 at -d
-    pm1 = 3 * w
-    ys = 4 * w  # x(t - d), x'(t - d), then u, u'
-    ym = 6 * w  # ... at -d
+    ps0 = wo  # P0 at t - d (x then u) at work[ps0:], P1 at work[ps1:]
+    ps1 = wo + w
+    pm0 = wo + 2 * w  # P0, P1 at -d
+    pm1 = wo + 3 * w
+    ys = wo + 4 * w  # x(t - d), x'(t - d), then u, u'
+    ym = wo + 6 * w  # ... at -d
+    b = k % M
     for j in range(n):
-        delta[j] = x_now[j] - x0[j]
+        delta[j] = hist[i, b, 0, j] - x0[j]
         for c in range(U):
             jac[j, c] = 0.0
     for term in range(T):
@@ -100,10 +107,10 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
                     work[ym + l] = x0[l]
                     work[ym + n + l] = 0.0
             if p > 0:
-                input_prefix_at(sig, 0, s, pi, pf, work, ps0 + n, ps1 + n)
-                input_prefix_at(sig, 0, -d, pi, pf, work, pm0 + n, pm1 + n)
-                input_value_at(sig, 0, s, s + 1.0, pi, pf, work, ys + 2 * n)
-                input_value_at(sig, 0, -d, -d + 1.0, pi, pf, work, ym + 2 * n)
+                input_prefix_at(sig, so, s, pi, pf, work, ps0 + n, ps1 + n)
+                input_prefix_at(sig, so, -d, pi, pf, work, pm0 + n, pm1 + n)
+                input_value_at(sig, so, s, s + 1.0, pi, pf, work, ys + 2 * n)
+                input_value_at(sig, so, -d, -d + 1.0, pi, pf, work, ym + 2 * n)
             ftilde = 0.0
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
@@ -133,7 +140,7 @@ def integral_residual(t, k, hist, i, sig, pi, pf, theta, x_now, x0, pv, delta, j
             delta[j] -= pf[fa0 + j] * wint
 
 
-@_jit
+@_hot
 def _switch(value, disc, eps):
     """sign(value) (25), or its boundary-layer saturation sat(value / eps)."""
     if disc == SATURATED:
@@ -146,18 +153,19 @@ def _switch(value, disc, eps):
     return 0.0
 
 
-@_jit
-def _rates(jac, gain, auto, gscale, decay, U, n_rows, rate_out):
+@_hot
+def _rates(jac, gain, auto, gscale, i, decay, U, n_rows, rate_out):
     """Per-unknown rate bound r_c = L_c sum_j |d Delta_j / d theta_c| (the explicit step's
     largest speed). With automatic gains L_c = gain_c / gscale_c, where gscale_c is a decaying
-    peak of sum_j |d Delta_j / d theta_c|: the estimate then moves at most gain_c per second."""
+    peak of sum_j |d Delta_j / d theta_c| (row i of gscale): the estimate then moves at most
+    gain_c per second."""
     for c in range(U):
         mag = 0.0
         for j in range(n_rows):
             mag += abs(jac[j, c])
         if auto:
-            gscale[c] = max(mag, gscale[c] * decay)
-            L = gain[c] / gscale[c] if gscale[c] > 0.0 else 0.0
+            gscale[i, c] = max(mag, gscale[i, c] * decay)
+            L = gain[c] / gscale[i, c] if gscale[i, c] > 0.0 else 0.0
         else:
             L = gain[c]
         rate_out[c] = L * mag
@@ -245,36 +253,51 @@ def sliding_mode_update(
     rows_s = np.ones(samples * n, dtype=np.bool_)
     mat_s = np.empty((samples * n, samples * n))
     rhs_s = np.empty(samples * n)
+    acc = np.empty(U)
+    # flat buffers and offsets: no array views (and their reference counting) per sub-env
+    wflat = work.reshape(-1)
+    row = work.shape[1]
+    tflat = theta.reshape(-1)
+    sflat = sigs.reshape(-1)
+    sw = sigs.shape[1]
+    M = hist.shape[1]
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
         t = k * dt
-        history_push(hist, i, k, x_obs[i], xd_obs[i], xd_obs[i], pi, pf)
-        wk = work[i]
+        base = i * row
+        xo = base  # the observation x, x' at work[xo:], work[xo + n:]
+        so = i * sw
+        wo = base + 2 * n  # scratch of the residual evaluations
+        for l in range(n):
+            wflat[xo + l] = x_obs[i, l]
+            wflat[xo + n + l] = xd_obs[i, l]
+        history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
         if law == LAW_B:
             # (45)-(49): each equation j with its own copies h_ij of the delays
             for c in range(U):
                 step[c] = 0.0
-            acc = np.zeros(U)
+                acc[c] = 0.0
             for j in range(n):
                 for c in range(U):
                     th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
-                residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, th, xd_obs[i], pv,
-                                      delta, jac, wk)
+                residual_and_jacobian_at(t, k, hist, i, sflat, so, pi, pf, th, 0, wflat, xo + n,
+                                         pv, delta, jac, wflat, wo)
                 delta_out[i, j] = delta[j]
                 for a in range(n):
                     rows[a] = a == j
                     if a != j:
                         for c in range(U):
                             jac[a, c] = 0.0
-                _rates(jac, gain, auto, gscale[i], decay, U, n, rate)
+                _rates(jac, gain, auto, gscale, i, decay, U, n, rate)
                 if disc == IMPLICIT:
                     _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
                 else:
-                    sw = _switch(delta[j], disc, eps[j])
+                    sw_j = _switch(delta[j], disc, eps[j])
                     for c in range(U):
                         L = rate[c] / (abs(jac[j, c]) if jac[j, c] != 0.0 else 1.0)
-                        step[c] = -dt * L * jac[j, c] * sw
+                        # (49): d h_ij / dt = -L_i g_ij sign(Delta_j)
+                        step[c] = -dt * L * jac[j, c] * sw_j
                 for c in range(U):
                     if row_cols[j, c]:
                         v = theta_rows[i, j, c] + step[c]
@@ -308,13 +331,15 @@ def sliding_mode_update(
             if m > 0 and km < 1:
                 continue
             tm = km * dt
-            bm = km % hist.shape[1]
+            bm = km % M
             if law == LAW_C:
-                integral_residual(tm, km, hist, i, sigs[i], pi, pf, theta[i], hist[i, bm, 0],
-                                  x0, pv, delta, jac, wk)
+                integral_residual(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U, x0, pv,
+                                  delta, jac, wflat, wo)
             else:
-                residual_and_jacobian(tm, km, hist, i, sigs[i], pi, pf, theta[i],
-                                      hist[i, bm, 2], pv, delta, jac, wk)
+                for l in range(n):
+                    wflat[xo + n + l] = hist[i, bm, 2, l]  # the observed x' at t_km
+                residual_and_jacobian_at(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U,
+                                         wflat, xo + n, pv, delta, jac, wflat, wo)
             for a in range(n):
                 delta_s[m * n + a] = delta[a]
                 for c in range(U):
@@ -335,19 +360,19 @@ def sliding_mode_update(
                 delta_s[r] = filtered
         for j in range(n):
             delta_out[i, j] = delta_s[j]
-        _rates(jac_s, gain, auto, gscale[i], decay, U, samples * n, rate)
+        _rates(jac_s, gain, auto, gscale, i, decay, U, samples * n, rate)
         if disc == IMPLICIT:
             _implicit_step(delta_s, jac_s, rows_s, rate, dt, U, step, mat_s, rhs_s)
         else:
             # (36) / (56): d theta_c / dt = -L_c < d Delta / d theta_c, sign(Delta) >
             for c in range(U):
                 mag = 0.0
-                acc = 0.0
+                total = 0.0
                 for r in range(samples * n):
                     mag += abs(jac_s[r, c])
-                    acc += jac_s[r, c] * _switch(delta_s[r], disc, eps[r % n])
+                    total += jac_s[r, c] * _switch(delta_s[r], disc, eps[r % n])
                 L = rate[c] / mag if mag > 0.0 else 0.0
-                step[c] = -dt * L * acc
+                step[c] = -dt * L * total
         for c in range(U):
             # projection onto [low, high] replaces st(h) of (26): a bound can be left inward
             theta[i, c] = min(high[c], max(low[c], theta[i, c] + step[c]))
