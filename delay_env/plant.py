@@ -25,8 +25,7 @@ METHODS = {"rk4": 0, "euler": 1}
 #: observation-noise rows drawn at a time per sub-env
 NOISE_BLOCK = 1024
 
-#: batch size from which a step runs its sub-envs in parallel threads
-PARALLEL_FROM = 64
+
 
 
 def input_capacity(scenario: Scenario) -> tuple[int, int]:
@@ -58,6 +57,10 @@ class Plant:
         A sub-env whose |x| exceeds this (or is not finite) is reported diverged.
     history : int, optional
         Ring length in grid points (default: enough for h_max).
+    parallel : bool
+        Spread the sub-envs over numba's threads (``numba.set_num_threads``). Off by default:
+        it pays on an otherwise idle machine with large batches, and costs several times the
+        serial step when the cores are busy (other processes, or parallel comparison workers).
     """
 
     def __init__(
@@ -68,6 +71,7 @@ class Plant:
         method: str = "rk4",
         divergence_bound: float = core.DIVERGENCE_BOUND,
         history: int | None = None,
+        parallel: bool = False,
     ):
         if method not in METHODS:
             raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
@@ -96,8 +100,7 @@ class Plant:
         self.layout = core.OutputLayout(n, p, U)
         self.n_steps = scenario.n_steps
         self._all = np.ones(N, dtype=bool)
-        # large batches spread their sub-envs over the cores
-        self._step = core.step_envs_parallel if N >= PARALLEL_FROM else core.step_envs
+        self._step = core.step_envs_parallel if parallel else core.step_envs
 
     # -- episode control -----------------------------------------------------------------
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:

@@ -44,6 +44,8 @@ class DelayIdVectorEnv(VectorEnv):
     scenario, method, divergence_bound : as `DelayIdEnv`
     render_mode : None
         Rendering is per single env; a vector env renders nothing.
+    parallel : bool
+        Step the sub-envs on numba's threads (see `Plant`); off by default.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -56,6 +58,7 @@ class DelayIdVectorEnv(VectorEnv):
         method: str = "rk4",
         divergence_bound: float = core.DIVERGENCE_BOUND,
         render_mode: str | None = None,
+        parallel: bool = False,
     ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
@@ -65,7 +68,8 @@ class DelayIdVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.method = method
         self.render_mode = None
-        self._plant = Plant(sc, self.num_envs, method=method, divergence_bound=divergence_bound)
+        self._plant = Plant(sc, self.num_envs, method=method, divergence_bound=divergence_bound,
+                            parallel=parallel)
         self._lay = lay = self._plant.layout
         self.single_observation_space = observation_space_for(sc)
         self.single_action_space = action_space_for(sc)
