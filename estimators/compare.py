@@ -7,7 +7,8 @@ in local processes (``workers``) or as Ray tasks (``ray``), with identical resul
 
     >>> from estimators.compare import compare
     >>> table = compare(["example1"], ["algorithm_a", "least_squares"], seeds=4,
-    ...                 grid={"measurement.noise_std": [0.0, 0.01]}, out="results")  # doctest: +SKIP
+    ...                 grid={"measurement.noise_std": [0.0, 0.01]},
+    ...                 out="results")  # doctest: +SKIP
 
 The table has one row per (scenario variant, estimator, parameter set, seed): see `COLUMNS`.
 ``out`` gets ``results.csv``, ``results.parquet``, ``summary.md`` (median and inter-quartile
@@ -36,7 +37,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -123,7 +124,8 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text).strip("_")[:60]
 
 
-def _cell_dir(base: str, cell_scenario: str, estimator: str, params: Mapping, overrides: Mapping) -> str:
+def _cell_dir(base: str, cell_scenario: str, estimator: str, params: Mapping,
+              overrides: Mapping) -> str:
     label = estimator
     extra = {**dict(params), **dict(overrides)}
     if extra:
@@ -275,7 +277,8 @@ def apply_overrides(scenario, overrides: Mapping[str, Any]):
             try:
                 node[int(last)] = value
             except (ValueError, IndexError):
-                raise ValueError(f"{key}: {last} is not an index of a list of {len(node)}") from None
+                raise ValueError(
+                    f"{key}: {last} is not an index of a list of {len(node)}") from None
         else:
             node[last] = value
     out = load_scenario(data)
@@ -314,7 +317,8 @@ def _grid_points(grid: Mapping[str, Any] | None) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
-def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None, method="rk4") -> list[Cell]:
+def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None,
+                method="rk4") -> list[Cell]:
     """The cells of a comparison, in the order their rows come out (scenarios, then grid points,
     then estimators). Raises ValueError (bad key, override, parameter name) before any run."""
     from delay_env.env import resolve_scenario
@@ -384,7 +388,8 @@ def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None, method
                 seen.add(key)
                 cdir = None if log_dir is None else _cell_dir(str(log_dir), variant.name, name,
                                                                params, shown)
-                cells.append(Cell(len(cells), variant, name, params, shown, seeds, run_method, cdir))
+                cells.append(Cell(len(cells), variant, name, params, shown, seeds, run_method,
+                                  cdir))
     return cells
 
 
@@ -622,7 +627,8 @@ def summary_markdown(table) -> str:
     return "\n".join(lines)
 
 
-def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path, path_err: Path) -> None:
+def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path,
+                   path_err: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -746,8 +752,9 @@ def parse_compare_args(args) -> dict[str, Any]:
         head, _, rest = key.partition(".")
         if head in params and rest:
             if rest not in estimator_class(head)._param_names():
+                known = ", ".join(estimator_class(head)._param_names())
                 raise UsageError(f"--set {key}={text}: {head} has no parameter {rest!r}; its "
-                                 f"parameters are: {', '.join(estimator_class(head)._param_names())}")
+                                 f"parameters are: {known}")
             params[head][rest] = value
             continue
         kind, name = _classify(key)

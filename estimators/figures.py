@@ -73,8 +73,8 @@ def _save(path: Path, t: np.ndarray, y: np.ndarray, *, caption: str, settings: s
     return path
 
 
-def _run(scenario: str, *, guess: dict[str, float] | None = None, params: dict[str, Any] | None = None,
-         method: str = "rk4"):
+def _run(scenario: str, *, guess: dict[str, float] | None = None,
+         params: dict[str, Any] | None = None, method: str = "rk4"):
     from .runner import run_batch
 
     return run_batch(scenario, "algorithm_a", [0], params=params or {}, guess=guess, method=method)

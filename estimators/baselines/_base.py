@@ -13,7 +13,7 @@ Without a measured x' a baseline that needs one uses the backward difference
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -60,9 +60,6 @@ class BaselineEstimator(Estimator):
     packed inputs, ``_pi``, ``_pf`` the packed model, ``_work`` (N, W) scratch rows, ``_theta``
     (N, U) estimates, ``_low``, ``_high`` (U,) bounds.
     """
-
-    #: whether the update reads x' (a backward difference stands in when it is not measured)
-    _needs_xdot: ClassVar[bool] = True
 
     def _setup(
         self,

@@ -42,10 +42,6 @@ def _square(name: str, label: str, value, n: int) -> np.ndarray:
 class IdentifierBase(BaselineEstimator):
     """Machinery of (12)-(13) on a model linear in its unknowns (see `AdaptiveIdentifier`)."""
 
-    def _identifier_params(self) -> dict[str, Any]:
-        return {"G": self.G, "Q": self.Q, "gain": self.gain, "rate": self.rate,
-                "scale_memory": self.scale_memory}
-
     def _model(self, sc: Scenario, models: list[dict]):
         """What the identifier runs on: (model scenario, group (U',) of each model unknown or
         -1, number of groups, whether groups keep their sum, initial unknowns (N, U'), their
@@ -170,9 +166,10 @@ class AdaptiveIdentifier(IdentifierBase):
     which coincides as Delta x -> 0). (12) is integrated by the trapezoidal rule on the
     observation grid, (13) by Euler; estimates are kept in their [min, max].
 
-    Gains (``law="gradient"``, the paper's (13)): ``gain`` fixes Gamma_c. Left at None, Gamma_c = rate / (s_c ||P G^-1||), with s_c(t)
-    a slowly decaying peak of |J_c(t)|^2: in the quasi-steady regime Delta x = -G^-1 J
-    theta_err, so no estimate error decays faster than ``rate`` per second whatever the units.
+    Gains (``law="gradient"``, the paper's 13): ``gain`` fixes Gamma_c. Left at None,
+    Gamma_c = rate / (s_c ||P G^-1||), with s_c(t) a slowly decaying peak of |J_c(t)|^2: in
+    the quasi-steady regime Delta x = -G^-1 J theta_err, so no estimate error decays faster
+    than ``rate`` per second whatever the units.
 
     ``law="least_squares"``: (13) with the time-varying gain matrix of recursive least squares
     on the swapped error (``_identifier.py``): y = Delta x + zeta = phi theta with the filtered
@@ -209,8 +206,9 @@ class AdaptiveIdentifier(IdentifierBase):
     Examples
     --------
     >>> import estimators
-    >>> estimators.make("adaptive_identifier", G=5.0, rate=0.5)
-    AdaptiveIdentifier(G=5.0, Q=1.0, gain=None, rate=0.5, scale_memory=None, law='gradient', forgetting=0.0, prior=1000000.0)
+    >>> est = estimators.make("adaptive_identifier", G=5.0, rate=0.5)
+    >>> est.G, est.rate, est.law
+    (5.0, 0.5, 'gradient')
     """
 
     name = "adaptive_identifier"

@@ -1,4 +1,4 @@
-"""The gradient (normalised least-squares) delay estimator of the paper's reference [7], eqs. (15)-(16).
+"""The normalised-gradient delay estimator of the paper's reference [7], eqs. (15)-(16).
 
 Drakunov et al. (2006), section 1.4: a single delay between a known signal u(t) and its delayed
 copy v(t) = u(t - h), both known, with 0 < alpha <= |u'(t)| <= beta:

@@ -59,13 +59,14 @@ def window_targets(hist, i, ks, q, measured, pi, pf, out):
             else:
                 acc = 0.0
                 for l in range(1, q + 1):
-                    acc += l * (hist[i, (k + l) % M, core.H_X, j] - hist[i, (k - l) % M, core.H_X, j])
+                    ahead = hist[i, (k + l) % M, core.H_X, j]
+                    acc += l * (ahead - hist[i, (k - l) % M, core.H_X, j])
                 out[a, j] = acc / (dt * norm)
 
 
 @_jit
 def window_residuals(hist, i, sig, pi, pf, theta, ks, targets, r, Jr, work):
-    """r (K n,) = Delta(t_k, theta) = x'(t_k) - f(t_k, theta) stacked, Jr (K n, U) = d r / d theta."""
+    """r (K n,) = Delta(t_k, theta) stacked over the samples, Jr (K n, U) = d r / d theta."""
     n = targets.shape[1]
     U = theta.shape[0]
     dt = pf[core._fseg(pi, core.FS_SCAL)]
@@ -74,6 +75,7 @@ def window_residuals(hist, i, sig, pi, pf, theta, ks, targets, r, Jr, work):
     jac = np.empty((n, U))
     for a in range(ks.shape[0]):
         k = ks[a]
+        # (32): Delta(t_k, theta) = x'(t_k) - f(t_k, theta)
         residual_and_jacobian(k * dt, k, hist, i, sig, pi, pf, theta, targets[a], pv, delta, jac,
                               work)
         for j in range(n):
@@ -137,6 +139,7 @@ def grid_search(hist, i, sig, pi, pf, theta0, ks, targets, dcols, grids, sizes, 
                 tr += A[a, a]
             for a in range(L):
                 A[a, a] += 1e-12 * tr + 1e-300
+            # linear least squares: (D^T D) step = -D^T Delta_0
             sol = np.linalg.solve(A[:L, :L], -b[:L])
             for a in range(L):
                 c = lcols[a]
@@ -159,7 +162,7 @@ def grid_search(hist, i, sig, pi, pf, theta0, ks, targets, dcols, grids, sizes, 
 
 @register
 class LeastSquares(BaselineEstimator):
-    r"""Windowed prediction-error fit over a delay grid with Gauss-Newton refinement (offline reference).
+    r"""Windowed prediction-error fit over a delay grid, refined by Gauss-Newton (offline reference).
 
     Description
     -----------
@@ -213,7 +216,6 @@ class LeastSquares(BaselineEstimator):
     """
 
     name = "least_squares"
-    _needs_xdot = False
 
     def __init__(
         self,

@@ -87,7 +87,8 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
                     continue
                 for col, e in enumerate(matrix[j]):
                     if e.coefficient != 0.0:
-                        target[j, col] += _folded(sc, e, name, f"terms[{t_idx}].{label}[{j}][{col}]")
+                        where = f"terms[{t_idx}].{label}[{j}][{col}]"
+                        target[j, col] += _folded(sc, e, name, where)
         keep = [j for j in range(n) if j not in moved]
         if keep:
             def strip(matrix):
@@ -243,7 +244,8 @@ class MultiDelay(IdentifierBase):
         if self.m < 2:
             raise ValueError(f"{self.name}: m must be >= 2, got {self.m!r}")
         if self.readout not in _READOUTS:
-            raise ValueError(f"{self.name}: readout must be one of {_READOUTS}, got {self.readout!r}")
+            raise ValueError(
+                f"{self.name}: readout must be one of {_READOUTS}, got {self.readout!r}")
         if not isinstance(self.constrain_sum, (bool, np.bool_)):
             raise ValueError(f"{self.name}: constrain_sum must be true or false")
         model, taus, cols, _ = fictitious_model(self.name, sc, int(self.m))
@@ -273,7 +275,8 @@ class MultiDelay(IdentifierBase):
                     theta0[i, cols[u.name][q + 1]] = w
                 else:
                     start = index[u.action_names[0]]
-                    theta0[i, model_cols[c_u]:model_cols[c_u] + u.size] = guess[start:start + u.size]
+                    first = model_cols[c_u]
+                    theta0[i, first:first + u.size] = guess[start:start + u.size]
         low = np.array([u.low for u in model.unknowns for _ in range(u.size)], dtype=np.float64)
         high = np.array([u.high for u in model.unknowns for _ in range(u.size)], dtype=np.float64)
         # readout plan: per action column, ("delay", grid, model columns) or ("param", column)
@@ -300,8 +303,9 @@ class MultiDelay(IdentifierBase):
                 mask = np.abs(np.arange(w.shape[1])[None, :] - q[:, None]) <= 1
                 w = np.where(mask, w, 0.0)
             total = w.sum(axis=1)
-            h = np.where(total > 0, (w * tau[None, :]).sum(axis=1) / np.where(total > 0, total, 1.0),
-                         0.5 * (lo + hi))
+            # h_hat = sum_q tau_q |alpha_q| / sum_q |alpha_q|  (over the peak's three for "peak")
+            safe = np.where(total > 0, total, 1.0)
+            h = np.where(total > 0, (w * tau[None, :]).sum(axis=1) / safe, 0.5 * (lo + hi))
             out[:, c] = np.clip(h, lo, hi)
         return out
 
