@@ -83,6 +83,17 @@ def make_workload(force_toy: bool) -> tuple[str, Callable[[], gym.Env], Callable
     return "toy env (delay_env or estimators not importable)", ToyDelayEnv, lambda: None, None
 
 
+def mcap_chunk_and_index_bytes(path: Path) -> tuple[int, int]:
+    """Bytes of a finished MCAP file's chunk records and of its message index records."""
+    import mcap.reader
+
+    with open(path, "rb") as stream:
+        summary = mcap.reader.make_reader(stream).get_summary()
+    chunks = sum(index.chunk_length for index in summary.chunk_indexes)
+    indexes = sum(index.message_index_length for index in summary.chunk_indexes)
+    return chunks, indexes
+
+
 def run_episodes(env: gym.Env, make_estimator: Callable[[], Any], seeds: list[int]) -> int:
     """Run one episode per seed; return the number of steps."""
     steps = 0
@@ -131,6 +142,10 @@ def main() -> None:
                 if formats is not None and len(formats) == 2 and repeat == 0:
                     for path in env.files:
                         sizes[path.suffix] = sizes.get(path.suffix, 0) + path.stat().st_size
+                        if path.suffix == ".mcap":
+                            chunk_bytes, index_bytes = mcap_chunk_and_index_bytes(path)
+                            sizes["chunks"] = sizes.get("chunks", 0) + chunk_bytes
+                            sizes["indexes"] = sizes.get("indexes", 0) + index_bytes
     baseline = best["no logging"]
     print(f"Logging overhead: {description}; {arguments.episodes} episodes, {steps} steps, "
           f"flush_every={arguments.flush_every}, best of {arguments.repeats}\n")
@@ -150,7 +165,12 @@ def main() -> None:
             f"| {cpu_ratio:.2f} | {size} |"
         )
     print(
-        "\nCPU ratio: process CPU time (all threads, rerun's encoders included) over that of no "
+        f"\nMCAP bytes per step: {sizes.get('chunks', 0) / steps:.1f} in zstd chunks, "
+        f"{sizes.get('indexes', 0) / steps:.1f} in message indexes (16 bytes per message), the rest "
+        "metadata and summary."
+    )
+    print(
+        "CPU ratio: process CPU time (all threads, rerun's encoders included) over that of no "
         "logging; steadier than wall time on a busy machine."
     )
 

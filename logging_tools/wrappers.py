@@ -69,9 +69,18 @@ def _close_at_exit() -> None:
 atexit.register(_close_at_exit)
 
 
+#: Largest ``flush_every``: each buffered row also holds a numpy view (about 100 bytes per row
+#: and series) that makes the per-step copy twice as fast; beyond this, memory grows for no speed.
+MAX_FLUSH_EVERY = 65536
+
+
 def _check_flush_every(flush_every: Any) -> int:
-    if isinstance(flush_every, bool) or not isinstance(flush_every, (int, np.integer)) or flush_every < 1:
-        raise LoggingError(f"flush_every must be a positive integer, got {flush_every!r}")
+    if (
+        isinstance(flush_every, bool)
+        or not isinstance(flush_every, (int, np.integer))
+        or not 1 <= flush_every <= MAX_FLUSH_EVERY
+    ):
+        raise LoggingError(f"flush_every must be an integer from 1 to {MAX_FLUSH_EVERY}, got {flush_every!r}")
     return int(flush_every)
 
 
@@ -321,10 +330,26 @@ class _LoggerCore:
         episode.recorder.begin(self._open.layout, meta)
 
 
+class _ScalarRows:
+    """Stands in for the row views of a scalar action: assignments to its rows are dropped."""
+
+    class _Sink:
+        def __setitem__(self, key: Any, value: Any) -> None:
+            pass
+
+    _sink = _Sink()
+
+    def __getitem__(self, row: int) -> _Sink:
+        return self._sink
+
+
 def _copy_step(targets, row: int, source: Any, whole: bool) -> None:
     """Copy one step's arrays into row ``row`` of their buffers (used off the hot path)."""
     for buffer, key in targets:
-        value = source if whole else source.get(key, np.nan) if isinstance(source, Mapping) else source[key]
+        if whole:
+            value = source
+        else:
+            value = source.get(key, _NAN) if isinstance(source, Mapping) else source[key]
         if buffer.rows is not None:
             buffer.rows[row][...] = value
         else:
@@ -350,8 +375,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
     estimator_params : mapping, optional
         The estimator's parameters (default: read from the estimator object, if one is given).
     flush_every : int, default 4096
-        Steps buffered between two writes (K). Memory is K rows per series; a process killed
-        mid-episode loses at most the last K steps.
+        Steps buffered between two writes (K), at most :data:`MAX_FLUSH_EVERY`. Memory is K rows
+        per series (8 bytes per value plus about 100 per row), whatever the episode's length; a
+        process killed mid-episode loses at most the last K steps.
     overwrite : bool, default False
         Replace existing files of the same name. Otherwise an existing file is never touched: the
         episode takes the next free suffix (``stem-1.rrd``, ``stem-2.rrd``, ...).
@@ -404,7 +430,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._initial_observation: Any = None
         self._unknowns: list[str] | None = None
         self._info_targets: list[tuple[_SeriesBuffer, str]] = []
-        self._episode_begun = False
+        self._plan: tuple | None = None  # the hot path's targets while an episode is under way
+        self._hot_plan: tuple | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Finish the open episode (if any), reset the env and open the next episode's files."""
@@ -421,71 +448,122 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._episode_count += 1
         self._open.episodes[0] = self._open_episode(stem, meta)
         self._open.row = 0
-        self._episode_begun = False
+        self._plan = None
         self._initial_observation = observation
         return observation, info
 
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
         """Step the env and buffer the step; write every ``flush_every`` steps and at the end."""
-        open_episodes = self._open
         try:
-            observation, reward, terminated, truncated, info = self.env.step(action)
+            result = self.env.step(action)
         except BaseException:
-            open_episodes.close_all("exception in step")
+            self._open.close_all("exception in step")
             raise
-        episode = open_episodes.episodes[0]
-        if episode is None:
-            return observation, reward, terminated, truncated, info
+        plan = self._plan
+        if plan is None:  # no open episode, or its first step
+            return self._first_step(action, result)
+        # The hot path: one view assignment per array (see _SeriesBuffer), few attribute lookups.
+        observation, reward, terminated, truncated, info = result
+        open_episodes = self._open
         row = open_episodes.row
+        observation_rows, action_rows, reward_values, info_rows, scalars, flush_every = plan
         try:
-            if not self._episode_begun:
-                self._begin_single(observation, action, reward, info)
-            # The hot path: one view assignment per array (see _SeriesBuffer).
-            if self._observation_is_dict:
-                for rows, key in self._observation_rows:
-                    rows[row][...] = observation[key]
-                for values, key in self._observation_scalars:
-                    values[row] = observation[key]
-            else:
-                _copy_step(self._observation_targets, row, observation, True)
-            if self._action_rows is not None:
-                self._action_rows[row][...] = action
-            else:
-                self._action_buffer.values[row] = action
-            self._reward_values[row] = reward
-            for rows, key in self._info_rows:
+            for rows, key in observation_rows:
+                rows[row][...] = observation[key]
+            action_rows[row][...] = action
+            reward_values[row] = reward
+            for rows, key in info_rows:
                 rows[row][...] = info.get(key, _NAN)
-            for values, key in self._info_scalars:
-                values[row] = info.get(key, _NAN)
+            if scalars:
+                self._copy_scalars(row, observation, action, info)
         except Exception as error:
-            open_episodes.close_all("exception in logger")
-            raise LoggingError(f"step {episode.steps_done + row + 1} of {episode.meta['name']} cannot be logged: {error}") from error
+            self._fail(row, error)
         row += 1
         open_episodes.row = row
+        if row == flush_every or terminated or truncated:
+            self._after_step(row, terminated, truncated, info)
+        return result
+
+    def _first_step(self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]]) -> tuple:
+        """A step outside an episode (passed through) or the first of one (starts the files)."""
+        if self._open.episodes[0] is None:
+            return result
+        observation, reward, terminated, truncated, info = result
+        try:
+            self._begin_single(observation, action, reward, info)
+            _copy_step(self._observation_targets, 0, observation, not self._observation_is_dict)
+            _copy_step([(self._action_buffer, None)], 0, action, True)
+            _copy_step([(self._reward_buffer, None)], 0, reward, True)
+            _copy_step(self._info_targets, 0, info, False)
+        except Exception as error:
+            self._fail(0, error)
+        self._open.row = 1
+        if self.flush_every == 1 or terminated or truncated:
+            self._after_step(1, terminated, truncated, info)
+        return result
+
+    def _copy_scalars(self, row: int, observation: Any, action: Any, info: Mapping[str, Any]) -> None:
+        """The step's values that are not arrays of a Dict observation (rare: scalars, plain arrays)."""
+        if self._observation_is_dict:
+            for values, key in self._observation_scalars:
+                values[row] = observation[key]
+        else:
+            _copy_step(self._observation_targets, row, observation, True)
+        if self._action_buffer.rows is None:
+            self._action_buffer.values[row] = action
+        for values, key in self._info_scalars:
+            values[row] = info.get(key, _NAN)
+
+    def _fail(self, row: int, error: Exception) -> None:
+        episode = self._open.episodes[0]
+        name = episode.meta["name"] if episode is not None else "the episode"
+        steps = episode.steps_done if episode is not None else 0
+        self._plan = None
+        self._open.close_all("exception in logger")
+        raise LoggingError(f"step {steps + row + 1} of {name} cannot be logged: {error}") from error
+
+    def _after_step(self, row: int, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
+        """Write a full buffer; finish the episode at its end."""
+        open_episodes = self._open
+        episode = open_episodes.episodes[0]
         if row == self.flush_every:
             open_episodes.write_rows(None, row)
             episode.first_row = 0
             open_episodes.row = 0
         if terminated or truncated:
             episode.final_info = json_safe({key: value for key, value in info.items() if is_numeric(value)})
+            self._plan = None
             open_episodes.finish(None, "episode end", terminated=bool(terminated), truncated=bool(truncated))
             open_episodes.row = 0
-            self._episode_begun = False
-        return observation, reward, terminated, truncated, info
 
     def _begin_single(self, observation: Any, action: Any, reward: Any, info: Mapping[str, Any]) -> None:
         """First step of an episode: describe the series (first episode only), start the files."""
         if self._open.layout is None:
             self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
             targets = self._observation_targets
-            self._observation_rows = [(buffer.rows, key) for buffer, key in targets if buffer.rows is not None]
+            dict_rows = [(buffer.rows, key) for buffer, key in targets if buffer.rows is not None]
+            self._observation_rows = dict_rows if self._observation_is_dict else []
             self._observation_scalars = [(buffer.values, key) for buffer, key in targets if buffer.rows is None]
-            self._action_rows = self._action_buffer.rows
-            self._reward_values = self._reward_buffer.values
-            self._info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if buffer.rows is not None]
+            # A scalar action goes through _copy_scalars; its stand-in row list drops assignments.
+            action_rows = self._action_buffer.rows or _ScalarRows()
+            info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if buffer.rows is not None]
             self._info_scalars = [(buffer.values, key) for buffer, key in self._info_targets if buffer.rows is None]
+            has_scalars = bool(
+                self._observation_scalars
+                or not self._observation_is_dict
+                or self._action_buffer.rows is None
+                or self._info_scalars
+            )
+            self._hot_plan = (
+                self._observation_rows,
+                action_rows,
+                self._reward_buffer.values,
+                info_rows,
+                has_scalars,
+                self.flush_every,
+            )
         self._begin(self._open.episodes[0], self._initial_observation)
-        self._episode_begun = True
+        self._plan = self._hot_plan
 
     def close(self) -> None:
         """Finish the open episode's files, then close the env."""

@@ -122,7 +122,13 @@ def test_an_unwritable_directory_is_an_error_at_construction(tmp_path):
 
 @pytest.mark.parametrize(
     ("keyword", "value", "message"),
-    [("formats", ("csv",), "formats"), ("formats", (), "formats"), ("flush_every", 0, "flush_every")],
+    [
+        ("formats", ("csv",), "formats"),
+        ("formats", (), "formats"),
+        ("flush_every", 0, "flush_every"),
+        ("flush_every", 10**6, "flush_every"),
+        ("flush_every", 2.5, "flush_every"),
+    ],
 )
 def test_bad_constructor_arguments(tmp_path, keyword, value, message):
     with pytest.raises(LoggingError, match=message):
