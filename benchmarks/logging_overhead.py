@@ -80,7 +80,8 @@ def make_workload(force_toy: bool) -> tuple[str, Callable[[], gym.Env], Callable
             )
         except ImportError:
             pass
-    return "toy env (delay_env or estimators not importable)", ToyDelayEnv, lambda: None, None
+    reason = "--toy" if force_toy else "delay_env or estimators not importable"
+    return f"toy env ({reason})", ToyDelayEnv, lambda: None, None
 
 
 def mcap_chunk_and_index_bytes(path: Path) -> tuple[int, int]:

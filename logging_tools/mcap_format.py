@@ -34,8 +34,10 @@ that was written whole.
 
 from __future__ import annotations
 
+import functools
 import json
 import struct
+import threading
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -193,6 +195,29 @@ def _row_dtype(channels: Sequence[tuple[int, int]]) -> tuple[np.dtype, list[int]
     return np.dtype(fields), offsets
 
 
+@functools.lru_cache(maxsize=8)
+def _row_template(channels: tuple[tuple[int, int], ...], capacity: int) -> tuple[np.ndarray, list[int], threading.Lock]:
+    """Rows of message records with their constant fields filled in, shared by every writer of
+    the same channels (a vector env's episodes): shape (capacity,), one row per step.
+
+    Sharing is safe because :meth:`McapEpisodeWriter.write_block` sets every varying field of the
+    rows it uses, and compresses them, while holding the returned lock.
+    """
+    dtype, offsets = _row_dtype(channels)
+    rows = np.zeros(capacity, dtype)
+    for index, (channel_id, width) in enumerate(channels):
+        prefix = f"c{index}_"
+        rows[prefix + "opcode"] = int(Opcode.MESSAGE)
+        rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
+        rows[prefix + "channel"] = channel_id
+        rows[prefix + "key_t"] = _KEY_T
+        rows[prefix + "key_step"] = _KEY_STEP
+        if width:
+            rows[prefix + "key_values"] = _KEY_VALUES
+            rows[prefix + "values_length"] = np.frombuffer(_varint(8 * width), np.uint8)
+    return rows, offsets, threading.Lock()
+
+
 class McapEpisodeWriter:
     """Streams one episode into one MCAP file, one chunk per block of steps.
 
@@ -265,19 +290,7 @@ class McapEpisodeWriter:
         self._stream.flush()
 
     def _prepare_rows(self, channels: Sequence[tuple[int, int]]) -> None:
-        dtype, self._record_offsets = _row_dtype(channels)
-        rows = np.zeros(self._capacity, dtype)
-        for index, (channel_id, width) in enumerate(channels):
-            prefix = f"c{index}_"
-            rows[prefix + "opcode"] = int(Opcode.MESSAGE)
-            rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
-            rows[prefix + "channel"] = channel_id
-            rows[prefix + "key_t"] = _KEY_T
-            rows[prefix + "key_step"] = _KEY_STEP
-            if width:
-                rows[prefix + "key_values"] = _KEY_VALUES
-                rows[prefix + "values_length"] = np.frombuffer(_varint(8 * width), np.uint8)
-        self._rows = rows
+        self._rows, self._record_offsets, self._rows_lock = _row_template(tuple(channels), self._capacity)
         self._widths = [width for _, width in channels]
 
     def write_metadata(self, name: str, values: Mapping[str, Any]) -> None:
@@ -322,24 +335,27 @@ class McapEpisodeWriter:
             return
         log_time = seconds_to_nanoseconds(time).astype(np.uint64)
         sequence = (steps & 0xFFFFFFFF).astype(np.uint32)
-        rows = self._rows[:count]
-        for index, (_, values) in enumerate(columns):
-            prefix = f"c{index}_"
-            rows[prefix + "sequence"] = sequence
-            rows[prefix + "log_time"] = log_time
-            rows[prefix + "publish_time"] = log_time
-            rows[prefix + "t"] = time
-            rows[prefix + "step"] = steps
-            if self._widths[index]:
-                rows[prefix + "values"] = values
-        records = memoryview(rows).cast("B")
-        compressed = self._compressor.compress(records)
+        with self._rows_lock:
+            rows = self._rows[:count]
+            for index, (_, values) in enumerate(columns):
+                prefix = f"c{index}_"
+                rows[prefix + "sequence"] = sequence
+                rows[prefix + "log_time"] = log_time
+                rows[prefix + "publish_time"] = log_time
+                rows[prefix + "t"] = time
+                rows[prefix + "step"] = steps
+                if self._widths[index]:
+                    rows[prefix + "values"] = values
+            records = memoryview(rows).cast("B")
+            compressed = self._compressor.compress(records)
+            records_length, records_crc = len(records), zlib.crc32(records)
+            row_length = rows.dtype.itemsize
         start_time, end_time = int(log_time.min()), int(log_time.max())
         chunk_start = self._offset
         chunk_body_length = _CHUNK_HEADER.size + 4 + len(_COMPRESSION) + 8 + len(compressed)
         header = (
             _RECORD_HEADER.pack(Opcode.CHUNK, chunk_body_length)
-            + _CHUNK_HEADER.pack(start_time, end_time, len(records), zlib.crc32(records))
+            + _CHUNK_HEADER.pack(start_time, end_time, records_length, records_crc)
             + struct.pack("<I", len(_COMPRESSION))
             + _COMPRESSION.encode()
             + struct.pack("<Q", len(compressed))
@@ -358,7 +374,7 @@ class McapEpisodeWriter:
         indexes["channel"] = [channel.id for channel in self._channels]
         indexes["pairs_length"] = 16 * count
         indexes["pairs"][:, :, 0] = log_time
-        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(rows.dtype.itemsize)
+        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(row_length)
         indexes["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self._record_offsets, np.uint64)[:, None]
         index_data = indexes.tobytes()
         index_offsets = {channel.id: index_start + i * index_dtype.itemsize for i, channel in enumerate(self._channels)}
@@ -375,7 +391,7 @@ class McapEpisodeWriter:
                 message_index_length=len(index_data),
                 compression=_COMPRESSION,
                 compressed_size=len(compressed),
-                uncompressed_size=len(records),
+                uncompressed_size=records_length,
             )
         )
         self._message_count += count * len(self._channels)
