@@ -212,7 +212,7 @@ def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
 def sliding_mode_update(
     x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
     law, disc, eps, low, high, row_cols, x0, dt, work, delta_out, samples, spacing,
-    alpha, ebar, gbar,
+    alpha, ebar, gbar, central,
 ):
     """One observation for every sub-env: push it into the history, then update theta.
 
@@ -229,6 +229,9 @@ def sliding_mode_update(
         ebar <- (1 - alpha) ebar + alpha e, gbar likewise, and the law uses ebar + gbar theta and
         gbar: measurement noise averages out without the lag a filter on x would add.
         alpha = 1: no filter.
+    central : x' is not measured; xd_obs holds a one-sided difference, replaced at the previous
+        grid point by the central difference once the next x is known, and the switching
+        function is evaluated one step back.
     Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
     """
     N = x_obs.shape[0]
@@ -261,6 +264,7 @@ def sliding_mode_update(
     sflat = sigs.reshape(-1)
     sw = sigs.shape[1]
     M = hist.shape[1]
+    shift = 1 if central else 0
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
@@ -272,17 +276,30 @@ def sliding_mode_update(
         for l in range(n):
             wflat[xo + l] = x_obs[i, l]
             wflat[xo + n + l] = xd_obs[i, l]
+        if central and k >= 2:
+            # x' not measured: x'(t_k-1) = (x_k - x_k-2) / (2 dt), second order and without
+            # lag, replaces the provisional one-sided value at k-1; the switching function is
+            # then evaluated one step back (the shifted system of the paper's footnote 5)
+            a1 = (k - 1) % M
+            a2 = (k - 2) % M
+            for l in range(n):
+                central_d = (x_obs[i, l] - hist[i, a2, 0, l]) / (2.0 * dt)
+                hist[i, a1, 1, l] = central_d
+                hist[i, a1, 2, l] = central_d
         history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
         if law == LAW_B:
             # (45)-(49): each equation j with its own copies h_ij of the delays
             for c in range(U):
                 step[c] = 0.0
                 acc[c] = 0.0
+            kb = k - shift
+            for l in range(n):
+                wflat[xo + n + l] = hist[i, kb % M, 2, l]  # x' at t_kb
             for j in range(n):
                 for c in range(U):
                     th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
-                residual_and_jacobian_at(t, k, hist, i, sflat, so, pi, pf, th, 0, wflat, xo + n,
-                                         pv, delta, jac, wflat, wo)
+                residual_and_jacobian_at(kb * dt, kb, hist, i, sflat, so, pi, pf, th, 0, wflat,
+                                         xo + n, pv, delta, jac, wflat, wo)
                 delta_out[i, j] = delta[j]
                 for a in range(n):
                     rows[a] = a == j
@@ -321,7 +338,7 @@ def sliding_mode_update(
         # the switching function at `samples` grid points spread over the window, all
         # evaluated at the current theta: rows m*n..m*n+n-1 hold Delta(t - m*spacing*dt)
         for m in range(samples):
-            km = k - m * spacing
+            km = k - shift - m * spacing
             for a in range(n):
                 r = m * n + a
                 rows_s[r] = km >= 1 or m == 0

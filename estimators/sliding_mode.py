@@ -41,7 +41,9 @@ of x, and it moves at that speed where the data are most informative. The defaul
 min(1, n/U)^2 per second for n equations and U unknowns.
 
 **Without x'.** When the scenario does not measure x', Algorithms A and B use a derivative
-source (``differentiator``): ``"difference"`` (backward difference, first-order low-pass with time
+source (``differentiator``): ``"central"`` (default: the central difference at the previous grid
+point, with the switching function evaluated one step back, like the shifted system of the
+paper's footnote 5), ``"difference"`` (backward difference, first-order low-pass with time
 constant ``filter_time``) or ``"levant"`` (Levant's robust exact differentiator, with
 ``levant_c`` bounding |x''|). Algorithm C needs none.
 """
@@ -63,7 +65,7 @@ from .base import Estimator, NotApplicable, ObservationError, register
 __all__ = ["SlidingModeEstimator", "AlgorithmA", "AlgorithmB", "AlgorithmC", "DistributedDelay"]
 
 _DISCRETIZATIONS = {"explicit": kern.EXPLICIT, "implicit": kern.IMPLICIT, "saturated": kern.SATURATED}
-_DIFFERENTIATORS = ("difference", "levant")
+_DIFFERENTIATORS = ("central", "difference", "levant")
 
 
 class SlidingModeEstimator(Estimator):
@@ -78,7 +80,8 @@ class SlidingModeEstimator(Estimator):
         With ``gain=None``: the largest speed of an estimate, as a fraction of its range
         (max - min) per second. None: min(1, n/U)^2 per second for n equations and U unknowns
         (with more unknowns than equations the instantaneous Delta cannot pin them down and
-        the estimate must average over the signals' variation, so it moves slower).
+        the estimate must average over the signals' variation, so it moves slower). With noisy
+        measurements a smaller rate (e.g. 0.3) trades speed for less jitter.
     discretization : {"implicit", "explicit", "saturated"}
     boundary_layer : float, optional
         Width of sat(Delta / boundary_layer) for ``"saturated"``, in the unit of x'. None:
@@ -87,8 +90,11 @@ class SlidingModeEstimator(Estimator):
         Seconds over which the sensitivity scale of the normalised gains decays. None:
         max(5 s, 2 h_max): slow enough that an estimate stops moving when the excitation
         dies out (then only noise would drive it).
-    differentiator : {"difference", "levant"}
-        Derivative source when x' is not observed (Algorithm C ignores it).
+    differentiator : {"central", "difference", "levant"}
+        Derivative source when x' is not observed (Algorithm C ignores it): ``"central"``
+        (x_k+1 - x_k-1) / (2 dt) with the switching function evaluated one step back (second
+        order, no lag), ``"difference"`` (backward difference, low-pass ``filter_time``: lags,
+        which biases delays), or ``"levant"``.
     filter_time : float
         Low-pass time constant of ``"difference"``, seconds (0: none).
     levant_c : float, optional
@@ -120,7 +126,7 @@ class SlidingModeEstimator(Estimator):
         discretization: str = "implicit",
         boundary_layer: float | None = None,
         scale_memory: float | None = None,
-        differentiator: str = "difference",
+        differentiator: str = "central",
         filter_time: float = 0.0,
         levant_c: float | None = None,
         window: float | None = None,
@@ -266,6 +272,9 @@ class SlidingModeEstimator(Estimator):
         if tau is None:
             tau = 0.1 if sc.measurement.noise_std > 0 else 0.0
         self._alpha = dt / (tau + dt)
+        self._central = (
+            not self._measured_xdot and self._needs_xdot and self.differentiator == "central"
+        )
         self._ebar = np.zeros((N, samples * n))
         self._gbar = np.zeros((N, samples * n, U))
         return self._theta.copy()
@@ -281,7 +290,7 @@ class SlidingModeEstimator(Estimator):
             return out
         raw = (x - self._x_prev) / self._dt
         self._x_prev = x.copy()
-        if self.filter_time > 0:
+        if self.differentiator == "difference" and self.filter_time > 0:
             alpha = self._dt / (self.filter_time + self._dt)
             raw = self._xd_prev + alpha * (raw - self._xd_prev)
         self._xd_prev = raw
@@ -302,7 +311,7 @@ class SlidingModeEstimator(Estimator):
             self._theta_rows, self._gain, self._auto, self._gscale, self._decay, self._law,
             self._disc, self._eps, self._low, self._high, self._row_cols, self._x0, self._dt,
             self._work, self._delta, self._samples, self._spacing, self._alpha, self._ebar,
-            self._gbar,
+            self._gbar, self._central,
         )
         if bad >= 0:
             key = "x" if not np.isfinite(x[bad]).all() else "xdot"

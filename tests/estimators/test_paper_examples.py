@@ -129,11 +129,13 @@ def test_algorithm_c_on_example1_with_xdot():
 
 
 # -- without x': derivative sources for A and B ----------------------------------------------
-@pytest.mark.parametrize("differentiator", ["difference", "levant"])
+@pytest.mark.parametrize("differentiator", ["central", "difference", "levant"])
 def test_algorithm_a_without_xdot(differentiator):
     sc = _variant("example1", measurement={"xdot": False})
     b = run_batch(sc, "algorithm_a", [0], params={"differentiator": differentiator})
     assert abs(b.estimates[-1, 0, 0] - 1.0) <= 0.01
+    if differentiator == "central":  # second order and no lag: no delay bias
+        assert abs(b.estimates[-1, 0, 0] - 1.0) <= 1e-6
 
 
 # -- section 6: time-varying delays ----------------------------------------------------------
