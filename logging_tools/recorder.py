@@ -110,7 +110,9 @@ class EpisodeRecorder:
         self._begun = True
         self._call("begin", layout, meta)
 
-    def write_block(self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]) -> None:
+    def write_block(
+        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]], *, wait: bool = True
+    ) -> None:
         """Write ``k`` steps to every file; when this returns they are in the files.
 
         Parameters
@@ -121,10 +123,14 @@ class EpisodeRecorder:
             Step indices.
         columns : sequence of (str, numpy.ndarray of shape (k, width))
             Series values in layout order (the time series excluded).
+        wait : bool, default True
+            Block until the ``.rrd`` has them too; False when :meth:`finish` follows at once
+            (it flushes anyway).
         """
         if len(time):
-            self._call("write_block", time, steps, columns)  # the .rrd first: it encodes in the background
-            self._call("wait")
+            self._call("write_block", time, steps, columns)
+            if wait:
+                self._call("wait")
 
     def finish(self, meta: Mapping[str, Any], end: Mapping[str, Any]) -> None:
         """Write the end-of-episode metadata and close every file. Idempotent.

@@ -122,12 +122,14 @@ class _Episode:
         self.final_info: dict[str, Any] = {}
         self.first_row = 0  # vector envs: this sub-env's first buffered row
 
-    def write(self, time: np.ndarray, columns: list[tuple[str, np.ndarray]], reward: np.ndarray) -> None:
+    def write(
+        self, time: np.ndarray, columns: list[tuple[str, np.ndarray]], reward: np.ndarray, *, wait: bool = True
+    ) -> None:
         count = len(time)
         if count == 0:
             return
         steps = np.arange(self.steps_done + 1, self.steps_done + 1 + count, dtype=np.int64)
-        self.recorder.write_block(time, steps, columns)
+        self.recorder.write_block(time, steps, columns, wait=wait)
         self.steps_done += count
         self.reward_sum += float(np.nansum(reward))
         self.last_time = float(time[-1])
@@ -173,7 +175,7 @@ class _OpenEpisodes:
         steps = np.arange(steps_done + 1, steps_done + 1 + count, dtype=np.float64)
         return steps * self.dt if self.dt is not None else steps
 
-    def write_rows(self, env_index: int | None, stop: int) -> None:
+    def write_rows(self, env_index: int | None, stop: int, *, wait: bool = True) -> None:
         """Write the buffered rows ``[first_row, stop)`` of one episode to its files."""
         episode = self.episodes[env_index or 0]
         if episode is None or not self.buffers or episode.first_row >= stop:
@@ -188,7 +190,7 @@ class _OpenEpisodes:
                 values = values[:, env_index]
             columns.append((buffer.spec.name, values.reshape(count, buffer.spec.width)))
         reward = columns[self.reward_index][1]
-        episode.write(time, columns, reward)
+        episode.write(time, columns, reward, wait=wait)
         episode.first_row = stop
 
     def finish(self, env_index: int | None, reason: str, **flags: bool) -> None:
@@ -199,7 +201,7 @@ class _OpenEpisodes:
             return
         try:
             if episode.recorder.begun:
-                self.write_rows(env_index, self.row)
+                self.write_rows(env_index, self.row, wait=False)  # finishing flushes everything
             else:
                 episode.recorder.begin((_TIME_SPEC,), episode.meta)
         finally:
