@@ -171,7 +171,41 @@ def _rates(jac, gain, auto, gscale, i, decay, U, n_rows, rate_out):
         rate_out[c] = L * mag
 
 
-@_jit
+@_hot
+def _solve_in_place(mat, rhs, n):
+    """Solve mat y = rhs (n x n, symmetric positive definite here) by Gaussian elimination
+    with partial pivoting; y overwrites rhs and mat is destroyed. No allocation: the systems
+    are tiny (n rows of the stacked switching function) and solved for every sub-env."""
+    for col in range(n):
+        piv = col
+        best = abs(mat[col, col])
+        for r in range(col + 1, n):
+            if abs(mat[r, col]) > best:
+                best = abs(mat[r, col])
+                piv = r
+        if piv != col:
+            for c in range(n):
+                mat[col, c], mat[piv, c] = mat[piv, c], mat[col, c]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        d = mat[col, col]
+        if d == 0.0:
+            rhs[col] = 0.0
+            continue
+        for r in range(col + 1, n):
+            f = mat[r, col] / d
+            if f != 0.0:
+                for c in range(col, n):
+                    mat[r, c] -= f * mat[col, c]
+                rhs[r] -= f * rhs[col]
+    for col in range(n - 1, -1, -1):
+        acc = rhs[col]
+        for c in range(col + 1, n):
+            acc -= mat[col, c] * rhs[c]
+        d = mat[col, col]
+        rhs[col] = acc / d if d != 0.0 else 0.0
+
+
+@_hot
 def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
     """Implicit sign step: the step zeroing the linearised Delta, weighted by the gains, when
     it fits in the explicit step's box [-dt r_c, dt r_c]; else clipped to that box.
@@ -198,11 +232,11 @@ def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
                 mat[a, b] = 0.0
             mat[a, a] = 1.0
             rhs[a] = 0.0
-    y = np.linalg.solve(mat, rhs)
+    _solve_in_place(mat, rhs, n)
     for c in range(U):
         acc = 0.0
         for a in range(n):
-            acc += jac[a, c] * y[a]
+            acc += jac[a, c] * rhs[a]
         s = -rate[c] * acc
         bound = dt * rate[c]
         step_out[c] = max(-bound, min(bound, s))
@@ -306,6 +340,20 @@ def sliding_mode_update(
                     if a != j:
                         for c in range(U):
                             jac[a, c] = 0.0
+                if alpha < 1.0:
+                    # the residual filter on equation j's linearisation (see below)
+                    e = delta[j]
+                    for c in range(U):
+                        e -= jac[j, c] * th[c]
+                    ebar[i, j] = e if k == 1 else (1.0 - alpha) * ebar[i, j] + alpha * e
+                    filtered = ebar[i, j]
+                    for c in range(U):
+                        g = jac[j, c]
+                        gbar[i, j, c] = g if k == 1 else (1.0 - alpha) * gbar[i, j, c] + alpha * g
+                        jac[j, c] = gbar[i, j, c]
+                        filtered += gbar[i, j, c] * th[c]
+                    delta[j] = filtered
+                    delta_out[i, j] = filtered
                 _rates(jac, gain, auto, gscale, i, decay, U, n, rate)
                 if disc == IMPLICIT:
                     _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)

@@ -80,8 +80,9 @@ class SlidingModeEstimator(Estimator):
         With ``gain=None``: the largest speed of an estimate, as a fraction of its range
         (max - min) per second. None: min(1, n/U)^2 per second for n equations and U unknowns
         (with more unknowns than equations the instantaneous Delta cannot pin them down and
-        the estimate must average over the signals' variation, so it moves slower). With noisy
-        measurements a smaller rate (e.g. 0.3) trades speed for less jitter.
+        the estimate must average over the signals' variation, so it moves slower), times 0.3
+        when x' is differentiated from noisy x. With noisy measurements in general a smaller
+        rate trades speed for less jitter.
     discretization : {"implicit", "explicit", "saturated"}
     boundary_layer : float, optional
         Width of sat(Delta / boundary_layer) for ``"saturated"``, in the unit of x'. None:
@@ -186,6 +187,15 @@ class SlidingModeEstimator(Estimator):
         """Raise NotApplicable with the reason when this law cannot handle the scenario."""
         if not sc.unknowns:
             raise NotApplicable(f"{self.name}: the scenario has no unknowns to estimate")
+        if self._needs_xdot and sc.input.kind in ("step", "piecewise_constant"):
+            blind = self._input_only_delays(sc)
+            if blind:
+                raise NotApplicable(
+                    f"{self.name}: the delays {blind} act on the input only, and a "
+                    f"{sc.input.kind} input has u' = 0 between its jumps, so their "
+                    "sensitivity g = B u'(t - h) (35) vanishes and the estimate cannot move; "
+                    "use algorithm_c (the integral form sees the jumps)"
+                )
         kinds = {u.kind for u in sc.unknowns}
         if "kernel" in kinds and not self._accepts_kernels:
             raise NotApplicable(
@@ -197,6 +207,21 @@ class SlidingModeEstimator(Estimator):
             others = [u.name for u in sc.unknowns if u.kind == "param" and u.name not in delays]
             if others:
                 raise NotApplicable(f"{self.name}: estimates delays only; {others} are not delays")
+
+    @staticmethod
+    def _input_only_delays(sc: Scenario) -> list[str]:
+        """Unknown delays that multiply only B entries (no x(t - h) term)."""
+        unknown = {u.name for u in sc.unknowns}
+        on_state, on_input = set(), set()
+        for term in sc.terms:
+            for j, d in enumerate(term.delay):
+                if not isinstance(d, str) or d not in unknown:
+                    continue
+                if term.A is not None and any(e.coefficient != 0 for e in term.A[j]):
+                    on_state.add(d)
+                if term.B is not None and any(e.coefficient != 0 for e in term.B[j]):
+                    on_input.add(d)
+        return sorted(on_input - on_state)
 
     # -- episode -------------------------------------------------------------------------
     def _reset_impl(self, models, rng):
@@ -233,7 +258,12 @@ class SlidingModeEstimator(Estimator):
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
         self._high = np.asarray(models[0]["high"], dtype=np.float64)
         if self.gain is None:
-            rate = self.rate if self.rate is not None else min(1.0, n / U) ** 2
+            rate = self.rate
+            if rate is None:
+                rate = min(1.0, n / U) ** 2
+                if sc.measurement.noise_std > 0 and not sc.measurement.xdot and self._needs_xdot:
+                    rate *= 0.3  # x' differentiated from noisy x: much noisier than x
+
             self._gain = rate * (self._high - self._low)
             self._auto = True
         else:

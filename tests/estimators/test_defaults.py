@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import estimators
 from delay_env import load_scenario
 from estimators import cli
 from estimators.runner import run_batch
@@ -90,25 +91,7 @@ def test_defaults_converge(name, estimator, duration, deadline, bound):
 
 # -- where the defaults fail: strict xfails with the diagnosis, and what works instead --------
 
-PIECEWISE_CONSTANT = (
-    "family_input_delay_steps: with a piecewise-constant input Algorithm A's sensitivity "
-    "g = B u'(t - h_hat) (35) is 0 between the jumps (the observed u' is 0 there), and the "
-    "Dirac impulses of dDelta/dh at t = jump + h are not in it, so dh_hat/dt = 0: the "
-    "estimate stays at its guess (1 of 20 seeds 'converges', by a guess within 1%). No "
-    "parameter helps (rate, discretization explicit/saturated, window); the estimator should "
-    "either use a jump-aware sensitivity (a difference of Delta over h_hat +- delta) or "
-    "refuse the scenario at reset (NotApplicable) as the gradient baseline does. "
-    "algorithm_c (integral form) converges with its defaults."
-)
 
-NO_XDOT_NOISY = (
-    "{name} (x' = -x + 2 u(t - h), only x measured, noise std {std}, about {rel} of its RMS, "
-    "dt = 0.005): the default central difference (x_k+1 - x_k-1) / (2 dt) turns the noise "
-    "into x' noise of std {xdot_std}, {xdot_rel} of the RMS of x' (0.52), and at the default "
-    "rate (1 range/s for n = U = 1) the implicit step follows it despite the 0.1 s residual "
-    "filter (the default with noise): the estimate jitters (std {chatter} over the last 20%, "
-    "tolerance 0.008) and keeps leaving the 1% tolerance: {late}. rate=0.3 works: {working}."
-)
 
 NOISY_CASES = {
     # name: (episode seconds, seeds, deadline s, what the reason says)
@@ -125,10 +108,13 @@ NOISY_CASES = {
 }
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=PIECEWISE_CONSTANT)
-def test_defaults_piecewise_constant_input():
-    t, error = run_case("family_input_delay_steps", "algorithm_a", 8.0)
-    assert_converges(t, error, 4.0, 1e-2)
+def test_defaults_piecewise_constant_input_refused():
+    """Algorithm A's sensitivity g = B u'(t - h) (35) vanishes between the jumps of a
+    piecewise-constant input: A and B refuse such input delays at reset and name
+    algorithm_c, which converges (next test)."""
+    for name in ("algorithm_a", "algorithm_b"):
+        with pytest.raises(estimators.NotApplicable, match="algorithm_c"):
+            run_case("family_input_delay_steps", name, 1.0)
 
 
 def test_piecewise_constant_input_algorithm_c():
@@ -138,10 +124,11 @@ def test_piecewise_constant_input_algorithm_c():
 
 
 @pytest.mark.parametrize("name", list(NOISY_CASES))
-def test_defaults_no_xdot_noisy(name, request):
-    duration, seeds, deadline, details = NOISY_CASES[name]
-    reason = NO_XDOT_NOISY.format(name=name, **details)
-    request.applymarker(pytest.mark.xfail(strict=True, raises=AssertionError, reason=reason))
+def test_defaults_no_xdot_noisy(name):
+    """x' differentiated from noisy x: the default rate drops to 0.3 of its noise-free value
+    (the central difference turns the noise into x' noise of 11% and 54% of the RMS of x' in
+    these families), and the estimate converges and stays."""
+    duration, seeds, deadline, _ = NOISY_CASES[name]
     t, error = run_case(name, "algorithm_a", duration, seeds=seeds)
     assert_converges(t, error, deadline, 1e-2)
 
