@@ -202,7 +202,6 @@ def pack_plant(
 
     # kernels
     Q = len(scenario.kernels)
-    unknown_kernels = {u.name for u in scenario.unknowns if u.kind == "kernel"}
     koff, kcol, kisb, kc, kidx = [0], [], [], [], []
     kw_xi, kw_v, kw_off = [], [], [0]
     kgrid = np.zeros(Q, dtype=np.int64)
@@ -1131,8 +1130,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     U = _dim(pi, D_U)
     T = _dim(pi, D_T)
     P = _dim(pi, D_P_)
-    width = 1 + 3 * n + 2 * p + U + n + U + 4
-    out = np.full((N, width), np.nan)
+    out = np.full((N, output_columns(pi)), np.nan)
     dt = pf[_fseg(pi, FS_SCAL)]
     x0_0 = _fseg(pi, FS_X0)
     pvo, sro, _, _, xso, _, _, _, fo, _, rhso = _row_layout(n, p, P, T)
@@ -1241,6 +1239,14 @@ def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, wor
 
 
 
+@_hot
+def output_columns(pi):
+    """Columns of a step's output row (`output_width` for packed arrays)."""
+    n = _dim(pi, D_N)
+    U = _dim(pi, D_U)
+    return 1 + 3 * n + 2 * _dim(pi, D_P) + U + n + U + 4
+
+
 @_jit
 def _validate(mask, theta, pi, pf, out):
     """Mark the first bad action of each sub-env in out (code 1: not finite, 2: out of
@@ -1278,10 +1284,7 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
 
     method 0: classical RK4; 1: explicit Euler. Returns the (N, width) output rows."""
     N = mask.shape[0]
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    out = np.full((N, 1 + 3 * n + 2 * p + U + n + U + 4), np.nan)
+    out = np.full((N, output_columns(pi)), np.nan)
     if _validate(mask, theta, pi, pf, out):
         return out
     jac0 = np.empty((1, 1))
@@ -1301,10 +1304,7 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
 def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
     """`step_envs` with the sub-envs spread over the cores (large batches)."""
     N = mask.shape[0]
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    out = np.full((N, 1 + 3 * n + 2 * p + U + n + U + 4), np.nan)
+    out = np.full((N, output_columns(pi)), np.nan)
     if _validate(mask, theta, pi, pf, out):
         return out
     jac0 = np.empty((1, 1))

@@ -106,7 +106,8 @@ def action_error(sc: Scenario, code: float, column: int, value: float) -> ValueE
     name = sc.unknown_names[column]
     if code == 1.0:
         return ValueError(f"action[{column}] ({name}) is {value}: an estimate must be finite")
-    low, high = action_space_for(sc).low[column], action_space_for(sc).high[column]
+    space = action_space_for(sc)
+    low, high = space.low[column], space.high[column]
     return ValueError(
         f"action[{column}] ({name}) = {value} is outside its bounds [{low}, {high}]; "
         "the environment clips nothing"

@@ -15,7 +15,7 @@ the baselines the paper cites. ``make(name, **params)`` builds one; ``available(
 
 from .base import Estimator, NotApplicable, ObservationError, available, make, register
 from .sliding_mode import AlgorithmA, AlgorithmB, AlgorithmC, DistributedDelay, SlidingModeEstimator
-from . import baselines  # noqa: E402  (registers the literature's estimators)
+from . import baselines  # noqa: E402, F401  (registers the literature's estimators)
 
 __all__ = [
     "Estimator",

@@ -31,12 +31,10 @@ from delay_env.core import (
     _fseg,
     _iseg,
     history_prefix_at,
-    history_push,
     history_value_at,
     input_prefix_at,
     input_value_at,
     history_push_at,
-    param_values,
     param_values_at,
     residual_and_jacobian_at,
 )
@@ -302,7 +300,6 @@ def sliding_mode_update(
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
-        t = k * dt
         base = i * row
         xo = base  # the observation x, x' at work[xo:], work[xo + n:]
         so = i * sw

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from delay_env import DelayIdVectorEnv
-from delay_env.env import resolve_scenario
+from delay_env.env import action_space_for, resolve_scenario
 from delay_env.scenario_types import Scenario
 
 from . import metrics
@@ -185,7 +185,7 @@ def run_batch(
     if logger is not None:
         logger.close()
         files = [str(f) for f in getattr(logger, "files", [])]
-    space = venv.single_action_space if logger is None else logger.env.single_action_space
+    space = action_space_for(sc)
     return EpisodeBatch(
         scenario=sc, estimator=est.name, params=est.get_params(), seeds=seeds,
         unknowns=sc.unknown_names, low=space.low.copy(), high=space.high.copy(), times=times,
