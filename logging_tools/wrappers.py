@@ -3,9 +3,10 @@
 :class:`EpisodeLogger` wraps a single env, :class:`VectorEpisodeLogger` a native
 ``gymnasium.vector.VectorEnv`` with the ``NEXT_STEP`` autoreset. Per step they copy the step's
 arrays into preallocated numpy buffers of ``flush_every`` rows (a few hundred nanoseconds per
-array); every ``flush_every`` steps, at the end of an episode, on ``close()``, on an exception and
-at interpreter exit the buffered rows are written as columns to every file. Memory is bounded by
-the buffers whatever the episode's length.
+array; one copy in all when the env returns every array as a slice of one row, see
+``EpisodeLogger._share_base_row``); every ``flush_every`` steps, at the end of an episode, on
+``close()``, on an exception and at interpreter exit the buffered rows are written as columns to
+every file. Memory is bounded by the buffers whatever the episode's length.
 
 What is logged, per step: simulation time and step index, every observation array
 (``obs/<key>``), the action (``action``: the estimate), the reward and every numeric entry of
@@ -108,6 +109,62 @@ class _SeriesBuffer:
         self.spec = spec
         self.values = np.full((capacity, *batch, *spec.shape), np.nan)
         self.rows = list(self.values) if self.values.ndim > 1 else None
+
+    def use_storage(self, values: np.ndarray) -> None:
+        """Keep the rows in ``values`` (a view of shape (capacity, *spec.shape)) from now on."""
+        self.values = values
+        self.rows = list(values)
+
+
+#: The shared-row fast path copies the whole base array every step: it is used only when the
+#: base holds at most this many values that are not logged.
+MAX_UNLOGGED_BASE_VALUES = 64
+
+
+def shared_base_offsets(arrays: Sequence[Any]) -> tuple[np.ndarray, list[int]] | None:
+    """The one array that every array of ``arrays`` is a slice of, and their places in it.
+
+    Parameters
+    ----------
+    arrays : sequence
+        One step's observation and info arrays.
+
+    Returns
+    -------
+    (base, offsets) or None
+        ``base`` is the common ``.base`` of every array: a C-contiguous float64 ndarray holding
+        at most :data:`MAX_UNLOGGED_BASE_VALUES` values that are not in ``arrays``. ``offsets[i]``
+        is the flat index in ``base`` of the first value of ``arrays[i]``, which is a
+        C-contiguous float64 array of at least one dimension, so that ``arrays[i]`` equals
+        ``base.reshape(-1)[offsets[i] : offsets[i] + arrays[i].size]``. The slices are disjoint.
+        None when the arrays are not laid out like that.
+    """
+    if not arrays:
+        return None
+    base = getattr(arrays[0], "base", None)
+    if type(base) is not np.ndarray or base.dtype != np.float64 or not base.flags.c_contiguous:
+        return None
+    base_address = base.__array_interface__["data"][0]
+    offsets = []
+    for array in arrays:
+        if (
+            type(array) is not np.ndarray
+            or array.base is not base
+            or array.dtype != base.dtype
+            or array.ndim == 0
+            or not array.flags.c_contiguous
+        ):
+            return None
+        offset, remainder = divmod(array.__array_interface__["data"][0] - base_address, base.itemsize)
+        if remainder or offset < 0 or offset + array.size > base.size:
+            return None
+        offsets.append(offset)
+    spans = sorted((offset, offset + array.size) for offset, array in zip(offsets, arrays))
+    if any(next_start < end for (_, end), (next_start, _) in zip(spans, spans[1:])):
+        return None  # overlapping slices could not each keep their own slot
+    if base.size - sum(array.size for array in arrays) > MAX_UNLOGGED_BASE_VALUES:
+        return None
+    return base, offsets
 
 
 class _Episode:
@@ -434,6 +491,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._info_targets: list[tuple[_SeriesBuffer, str]] = []
         self._plan: tuple | None = None  # the hot path's targets while an episode is under way
         self._hot_plan: tuple | None = None
+        self._uses_shared_row = False  # whether steps may take the shared-row fast path
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Finish the open episode (if any), reset the env and open the next episode's files."""
@@ -464,18 +522,52 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         plan = self._plan
         if plan is None:  # no open episode, or its first step
             return self._first_step(action, result)
-        # The hot path: one view assignment per array (see _SeriesBuffer), few attribute lookups.
+        # The hot path: one copy of the shared row (see _share_base_row) or one view assignment
+        # per array (see _SeriesBuffer), few attribute lookups.
         observation, reward, terminated, truncated, info = result
         open_episodes = self._open
         row = open_episodes.row
-        observation_rows, action_rows, reward_values, info_rows, scalars, flush_every = plan
+        (
+            observation_rows,
+            action_rows,
+            reward_values,
+            info_rows,
+            scalars,
+            flush_every,
+            base_rows,
+            first_key,
+            other_keys,
+            info_keys,
+            base_shape,
+            base_strides,
+        ) = plan
         try:
-            for rows, key in observation_rows:
-                rows[row][...] = observation[key]
+            shared = False
+            if base_rows is not None:
+                try:
+                    base = observation[first_key].base
+                    shared = base.shape == base_shape and base.strides == base_strides
+                    if shared:
+                        for key in other_keys:
+                            if observation[key].base is not base:
+                                shared = False
+                                break
+                        else:
+                            for key in info_keys:
+                                if info[key].base is not base:
+                                    shared = False
+                                    break
+                except Exception:  # not views of one array (a missing key, a float, ...)
+                    shared = False
+            if shared:
+                base_rows[row][...] = base
+            else:
+                for rows, key in observation_rows:
+                    rows[row][...] = observation[key]
+                for rows, key in info_rows:
+                    rows[row][...] = info.get(key, _NAN)
             action_rows[row][...] = action
             reward_values[row] = reward
-            for rows, key in info_rows:
-                rows[row][...] = info.get(key, _NAN)
             if scalars:
                 self._copy_scalars(row, observation, action, info)
         except Exception as error:
@@ -542,6 +634,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         """First step of an episode: describe the series (first episode only), start the files."""
         if self._open.layout is None:
             self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
+            shared_plan = self._share_base_row(observation, info)
+            self._uses_shared_row = shared_plan[0] is not None
             targets = self._observation_targets
             dict_rows = [(buffer.rows, key) for buffer, key in targets if buffer.rows is not None]
             self._observation_rows = dict_rows if self._observation_is_dict else []
@@ -563,9 +657,56 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
                 info_rows,
                 has_scalars,
                 self.flush_every,
+                *shared_plan,
             )
         self._begin(self._open.episodes[0], self._initial_observation)
         self._plan = self._hot_plan
+
+    def _share_base_row(self, observation: Any, info: Mapping[str, Any]) -> tuple:
+        """Set up the shared-row fast path if the first step's arrays are views of one row.
+
+        Some envs (delay_env's among them) return every observation and info array as a slice
+        of one fresh float64 row per step. Then the buffers of those series become slices of
+        one buffer of whole rows, and a step is one copy of the row instead of one per series;
+        a step whose arrays are not views of one such row fills the same slots series by series.
+        See :func:`shared_base_offsets` for what qualifies.
+
+        The hot path checks each step that every logged array's ``.base`` is one object with
+        the first step's base shape and strides. It does not look at where each array starts
+        in it: an env that returns views of bases of the same shape and strides is assumed to
+        put each entry at the same place every step (true of any env that slices its output
+        row the same way every step, false only of one that moves entries around inside it).
+
+        Returns
+        -------
+        tuple
+            ``(base_rows, first_key, other_keys, info_keys, base_shape, base_strides)``: the
+            row views of the shared buffer, the observation key whose ``.base`` is the step's
+            base, the other observation keys and the info keys to check; all None when the
+            fast path does not apply.
+        """
+        if not self._observation_is_dict:
+            return (None,) * 6
+        targets = [(buffer, observation[key], key) for buffer, key in self._observation_targets if buffer.rows is not None]
+        observation_count = len(targets)
+        targets += [(buffer, info[key], key) for buffer, key in self._info_targets if buffer.rows is not None]
+        found = shared_base_offsets([array for _, array, _ in targets]) if observation_count else None
+        if found is None:
+            return (None,) * 6
+        base, offsets = found
+        storage = np.full((self.flush_every, *base.shape), np.nan)
+        flat = storage.reshape(self.flush_every, base.size)
+        for (buffer, array, _), offset in zip(targets, offsets):
+            buffer.use_storage(flat[:, offset : offset + array.size].reshape(self.flush_every, *array.shape))
+        keys = [key for _, _, key in targets]
+        return (
+            list(storage),
+            keys[0],
+            keys[1:observation_count],
+            keys[observation_count:],
+            base.shape,
+            base.strides,
+        )
 
     def close(self) -> None:
         """Finish the open episode's files, then close the env."""

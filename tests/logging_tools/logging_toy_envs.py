@@ -164,3 +164,45 @@ def run_logged_episode(env, seed: int, max_steps: int = 10_000) -> dict:
         if terminated or truncated:
             break
     return record
+
+
+class SharedRowToyEnv(ToyDelayEnv):
+    """:class:`ToyDelayEnv` returning its arrays as slices of one fresh float64 row, like delay_env.
+
+    Parameters
+    ----------
+    layouts : sequence of str
+        How each step lays out its arrays, cycled over the steps: ``"row"`` (every observation
+        and info array a slice of one new (1, 11) row that also holds two values not logged),
+        ``"copies"`` (separate arrays), ``"mixed"`` (a row, but ``x`` a separate array),
+        ``"wider"`` (a (1, 14) row with every entry three places further on), ``"missing"``
+        (a row without ``info["residual"]``).
+    """
+
+    ROW_KEYS = (("obs", "t"), ("obs", "x"), ("obs", "u"), ("info", "truth"), ("info", "residual"), ("info", "error"))
+
+    def __init__(self, layouts=("row",), **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.layouts = tuple(layouts)
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = super().step(action)
+        layout = self.layouts[(self._k - 1) % len(self.layouts)]
+        if layout == "copies":
+            return observation, reward, terminated, truncated, info
+        shift = 3 if layout == "wider" else 0
+        row = np.empty((1, 11 + shift))
+        flat = row[0]
+        flat[:] = -1.0  # the values that are not logged
+        position = shift
+        parts = {"obs": observation, "info": info}
+        for part, key in self.ROW_KEYS:
+            size = parts[part][key].size
+            flat[position : position + size] = parts[part][key]
+            parts[part][key] = flat[position : position + size]
+            position += size
+        if layout == "mixed":
+            observation["x"] = observation["x"].copy()
+        if layout == "missing":
+            del info["residual"]
+        return observation, reward, terminated, truncated, info

@@ -1,0 +1,84 @@
+"""The shared-row fast path: an env whose arrays are slices of one row per step is logged with one
+copy per step, and logs exactly what the per-series path logs, step by step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from logging_toy_envs import SharedRowToyEnv, ToyDelayEnv, run_logged_episode
+
+from logging_tools import EpisodeLogger, read_episode
+from logging_tools.wrappers import shared_base_offsets
+
+SERIES = ("obs/t", "obs/x", "obs/u", "action", "reward", "info/truth", "info/residual", "info/error")
+
+
+def expected_series(record: dict) -> dict[str, np.ndarray]:
+    """What the env gave, stacked; an info entry missing at a step is NaN there."""
+    expected = {f"obs/{key}": np.stack([o[key] for o in record["obs"]]) for key in ("t", "x", "u")}
+    expected["action"] = np.stack(record["action"])
+    expected["reward"] = np.asarray(record["reward"])
+    for key, width in (("truth", 2), ("residual", 1), ("error", 2)):
+        expected[f"info/{key}"] = np.stack([info.get(key, np.full(width, np.nan)) for info in record["info"]])
+    return expected
+
+
+def log_episode(env_class, directory, **env_kwargs):
+    env = EpisodeLogger(env_class(episode_steps=50, **env_kwargs), directory, flush_every=16)
+    record = run_logged_episode(env, seed=3)
+    env.close()
+    return env, record
+
+
+def assert_logged(env, expected):
+    for path in env.files:
+        episode = read_episode(path)
+        assert episode.num_steps == 50, path
+        for name in SERIES:
+            np.testing.assert_array_equal(episode.data[name], expected[name], err_msg=f"{path.name}: {name}")
+
+
+def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays(tmp_path):
+    shared, record = log_episode(SharedRowToyEnv, tmp_path / "shared")
+    separate, separate_record = log_episode(ToyDelayEnv, tmp_path / "separate")
+    assert shared._uses_shared_row and not separate._uses_shared_row
+    expected = expected_series(record)
+    for name, values in expected_series(separate_record).items():
+        np.testing.assert_array_equal(expected[name], values, err_msg=name)  # the same episode
+    assert_logged(shared, expected)
+    assert_logged(separate, expected)
+
+
+@pytest.mark.parametrize(
+    "layouts",
+    [
+        ("row", "copies"),
+        ("row", "mixed", "row", "wider", "row", "missing"),
+        ("row", "row", "row", "wider", "wider", "missing", "copies", "row"),
+    ],
+)
+def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(tmp_path, layouts):
+    env, record = log_episode(SharedRowToyEnv, tmp_path, layouts=layouts)
+    assert env._uses_shared_row
+    assert_logged(env, expected_series(record))
+
+
+def test_an_env_that_starts_with_separate_arrays_never_takes_the_fast_path(tmp_path):
+    env, record = log_episode(SharedRowToyEnv, tmp_path, layouts=("copies", "row"))
+    assert not env._uses_shared_row
+    assert_logged(env, expected_series(record))
+
+
+def test_what_qualifies_as_one_shared_row():
+    row = np.empty((1, 12))
+    flat = row[0]
+    flat[:] = np.arange(12.0)
+    base, offsets = shared_base_offsets([flat[3:5], flat[0:1], flat[8:12].reshape(2, 2)])
+    assert base is row and offsets == [3, 0, 8]
+    assert shared_base_offsets([]) is None
+    assert shared_base_offsets([flat[0:2], flat[1:3]]) is None  # overlapping
+    assert shared_base_offsets([flat[0:2], np.zeros(2)]) is None  # another base
+    assert shared_base_offsets([flat[0:4:2]]) is None  # not contiguous
+    assert shared_base_offsets([np.arange(12).reshape(1, 12)[0][:2]]) is None  # not float64
+    assert shared_base_offsets([flat[0]]) is None  # a scalar, not a view
+    assert shared_base_offsets([np.zeros((1, 200))[0][:2]]) is None  # mostly values not logged
