@@ -195,27 +195,92 @@ def _row_dtype(channels: Sequence[tuple[int, int]]) -> tuple[np.dtype, list[int]
     return np.dtype(fields), offsets
 
 
-@functools.lru_cache(maxsize=8)
-def _row_template(channels: tuple[tuple[int, int], ...], capacity: int) -> tuple[np.ndarray, list[int], threading.Lock]:
-    """Rows of message records with their constant fields filled in, shared by every writer of
-    the same channels (a vector env's episodes): shape (capacity,), one row per step.
+# The part of a message record that changes from step to step and is the same in every channel:
+# sequence, log time and publish time (the record's fixed fields), then the protobuf fields t
+# and step with their keys.
+_STEP_FIELDS = np.dtype(
+    [
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+        ("key_t", "u1"),
+        ("t", "<f8"),
+        ("key_step", "u1"),
+        ("step", "<u8"),
+    ]
+)
+_STEP_FIELDS_OFFSET = _RECORD_HEADER.size + 2  # after opcode, record length and channel id
 
-    Sharing is safe because :meth:`McapEpisodeWriter.write_block` sets every varying field of the
-    rows it uses, and compresses them, while holding the returned lock.
+
+class _RowTemplate:
+    """Rows of message records with their constant fields filled in: one row per step.
+
+    Shared by every writer of the same channels (a vector env's episodes), which is safe because
+    :meth:`McapEpisodeWriter.write_block` sets every varying field of the rows it uses, and
+    checksums and compresses them, while holding :attr:`lock`.
+
+    Attributes
+    ----------
+    rows : numpy.ndarray, shape (capacity,)
+        Packed structured rows (see :func:`_row_dtype`).
+    record_offsets : list of int
+        Byte offset of each channel's record inside a row.
+    step_fields : numpy.ndarray, shape (capacity,)
+        One block's :data:`_STEP_FIELDS`, filled once per block and copied into every channel.
+    step_field_slots, value_slots : list of numpy.ndarray
+        Per channel, views of ``rows``: its step fields (as raw bytes) and its values (None for
+        a channel of width 0).
+    lock : threading.Lock
     """
-    dtype, offsets = _row_dtype(channels)
-    rows = np.zeros(capacity, dtype)
-    for index, (channel_id, width) in enumerate(channels):
-        prefix = f"c{index}_"
-        rows[prefix + "opcode"] = int(Opcode.MESSAGE)
-        rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
-        rows[prefix + "channel"] = channel_id
-        rows[prefix + "key_t"] = _KEY_T
-        rows[prefix + "key_step"] = _KEY_STEP
-        if width:
-            rows[prefix + "key_values"] = _KEY_VALUES
-            rows[prefix + "values_length"] = np.frombuffer(_varint(8 * width), np.uint8)
-    return rows, offsets, threading.Lock()
+
+    def __init__(self, channels: tuple[tuple[int, int], ...], capacity: int) -> None:
+        dtype, self.record_offsets = _row_dtype(channels)
+        self.rows = rows = np.zeros(capacity, dtype)
+        for index, (channel_id, width) in enumerate(channels):
+            prefix = f"c{index}_"
+            rows[prefix + "opcode"] = int(Opcode.MESSAGE)
+            rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
+            rows[prefix + "channel"] = channel_id
+            if width:
+                rows[prefix + "key_values"] = _KEY_VALUES
+                rows[prefix + "values_length"] = np.frombuffer(_varint(8 * width), np.uint8)
+        self.step_fields = np.zeros(capacity, _STEP_FIELDS)
+        self.step_fields["key_t"] = _KEY_T
+        self.step_fields["key_step"] = _KEY_STEP
+        raw = np.dtype((np.void, _STEP_FIELDS.itemsize))
+        self.step_fields_raw = self.step_fields.view(raw)
+        self.step_field_slots = [
+            np.ndarray((capacity,), raw, rows, offset + _STEP_FIELDS_OFFSET, (dtype.itemsize,))
+            for offset in self.record_offsets
+        ]
+        self.value_slots = [rows[f"c{index}_values"] if width else None for index, (_, width) in enumerate(channels)]
+        self.channel_ids = [channel_id for channel_id, _ in channels]
+        self.lock = threading.Lock()
+        self._index: np.ndarray | None = None
+
+    def message_indexes(self, count: int) -> np.ndarray:
+        """The message index records of a block of ``count`` steps, one per channel, with every
+        field but the log times filled in (kept for the next block of the same length)."""
+        index = self._index
+        if index is None or index["pairs"].shape[1] != count:
+            index_dtype = np.dtype(
+                [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("pairs_length", "<u4"), ("pairs", "<u8", (count, 2))]
+            )
+            index = np.empty(len(self.channel_ids), index_dtype)
+            index["opcode"] = int(Opcode.MESSAGE_INDEX)
+            index["length"] = index_dtype.itemsize - _RECORD_HEADER.size
+            index["channel"] = self.channel_ids
+            index["pairs_length"] = 16 * count
+            row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(self.rows.dtype.itemsize)
+            index["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self.record_offsets, np.uint64)[:, None]
+            self._index = index
+        return index
+
+
+@functools.lru_cache(maxsize=8)
+def _row_template(channels: tuple[tuple[int, int], ...], capacity: int) -> _RowTemplate:
+    """The :class:`_RowTemplate` of these channels (ids and widths) and block capacity."""
+    return _RowTemplate(channels, capacity)
 
 
 class McapEpisodeWriter:
@@ -249,7 +314,7 @@ class McapEpisodeWriter:
         self._channel_message_counts: dict[int, int] = {}
         self._start_time: int | None = None
         self._end_time = 0
-        self._rows: np.ndarray | None = None
+        self._rows: _RowTemplate | None = None
         self._names: list[str] = []
         self._closed = False
         self._write(MCAP_MAGIC + _record(Header(profile="", library=LIBRARY)))
@@ -290,8 +355,7 @@ class McapEpisodeWriter:
         self._stream.flush()
 
     def _prepare_rows(self, channels: Sequence[tuple[int, int]]) -> None:
-        self._rows, self._record_offsets, self._rows_lock = _row_template(tuple(channels), self._capacity)
-        self._widths = [width for _, width in channels]
+        self._rows = _row_template(tuple(channels), self._capacity)
 
     def write_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """Write a metadata record (every value JSON-encoded) and index it."""
@@ -331,56 +395,51 @@ class McapEpisodeWriter:
             Series values, in the order of the layout given to :meth:`begin`.
         """
         count = len(time)
-        if count == 0 or self._rows is None:
+        template = self._rows
+        if count == 0 or template is None:
             return
+        if count > len(template.rows):
+            raise ValueError(f"a block of {count} steps is longer than the capacity {len(template.rows)}")
         log_time = seconds_to_nanoseconds(time).astype(np.uint64)
-        sequence = (steps & 0xFFFFFFFF).astype(np.uint32)
-        with self._rows_lock:
-            rows = self._rows[:count]
-            for index, (_, values) in enumerate(columns):
-                prefix = f"c{index}_"
-                rows[prefix + "sequence"] = sequence
-                rows[prefix + "log_time"] = log_time
-                rows[prefix + "publish_time"] = log_time
-                rows[prefix + "t"] = time
-                rows[prefix + "step"] = steps
-                if self._widths[index]:
-                    rows[prefix + "values"] = values
-            records = memoryview(rows).cast("B")
+        start_time, end_time = int(log_time.min()), int(log_time.max())
+        with template.lock:
+            step_fields = template.step_fields[:count]
+            step_fields["sequence"] = steps & 0xFFFFFFFF
+            step_fields["log_time"] = log_time
+            step_fields["publish_time"] = log_time
+            step_fields["t"] = time
+            step_fields["step"] = steps
+            step_fields_raw = template.step_fields_raw[:count]
+            for slot in template.step_field_slots:
+                slot[:count] = step_fields_raw
+            for slot, (_, values) in zip(template.value_slots, columns):
+                if slot is not None:
+                    slot[:count] = values
+            records = memoryview(template.rows[:count]).cast("B")
             compressed = self._compressor.compress(records)
             records_length, records_crc = len(records), zlib.crc32(records)
-            row_length = rows.dtype.itemsize
-        start_time, end_time = int(log_time.min()), int(log_time.max())
-        chunk_start = self._offset
-        chunk_body_length = _CHUNK_HEADER.size + 4 + len(_COMPRESSION) + 8 + len(compressed)
-        header = (
-            _RECORD_HEADER.pack(Opcode.CHUNK, chunk_body_length)
-            + _CHUNK_HEADER.pack(start_time, end_time, records_length, records_crc)
-            + struct.pack("<I", len(_COMPRESSION))
-            + _COMPRESSION.encode()
-            + struct.pack("<Q", len(compressed))
-        )
-        self._write(header)
-        self._write(compressed)
-        index_start = self._offset
-        # One message index record per channel, all built at once: (log time, offset) pairs.
-        channel_count = len(self._channels)
-        index_dtype = np.dtype(
-            [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("pairs_length", "<u4"), ("pairs", "<u8", (count, 2))]
-        )
-        indexes = np.empty(channel_count, index_dtype)
-        indexes["opcode"] = int(Opcode.MESSAGE_INDEX)
-        indexes["length"] = index_dtype.itemsize - _RECORD_HEADER.size
-        indexes["channel"] = [channel.id for channel in self._channels]
-        indexes["pairs_length"] = 16 * count
-        indexes["pairs"][:, :, 0] = log_time
-        row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(row_length)
-        indexes["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self._record_offsets, np.uint64)[:, None]
-        index_data = indexes.tobytes()
-        index_offsets = {channel.id: index_start + i * index_dtype.itemsize for i, channel in enumerate(self._channels)}
+            compressed_length = len(compressed)
+            chunk_start = self._offset
+            chunk_body_length = _CHUNK_HEADER.size + 4 + len(_COMPRESSION) + 8 + compressed_length
+            header = (
+                _RECORD_HEADER.pack(Opcode.CHUNK, chunk_body_length)
+                + _CHUNK_HEADER.pack(start_time, end_time, records_length, records_crc)
+                + struct.pack("<I", len(_COMPRESSION))
+                + _COMPRESSION.encode()
+                + struct.pack("<Q", compressed_length)
+            )
+            self._write(header)
+            self._write(compressed)
+            index_start = self._offset
+            # One message index record per channel, all at once: (log time, offset) pairs.
+            indexes = template.message_indexes(count)
+            indexes["pairs"][:, :, 0] = log_time
+            index_data = memoryview(indexes).cast("B")
+            index_length = len(index_data)
+            self._write(index_data)
+        index_offsets = {channel.id: index_start + i * indexes.dtype.itemsize for i, channel in enumerate(self._channels)}
         for channel in self._channels:
             self._channel_message_counts[channel.id] += count
-        self._write(index_data)
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start_time,
@@ -388,9 +447,9 @@ class McapEpisodeWriter:
                 chunk_start_offset=chunk_start,
                 chunk_length=index_start - chunk_start,
                 message_index_offsets=index_offsets,
-                message_index_length=len(index_data),
+                message_index_length=index_length,
                 compression=_COMPRESSION,
-                compressed_size=len(compressed),
+                compressed_size=compressed_length,
                 uncompressed_size=records_length,
             )
         )
