@@ -26,6 +26,7 @@ end) are not series; the last step's numeric info is kept in the metadata (``end
 from __future__ import annotations
 
 import atexit
+import itertools
 import os
 import weakref
 from collections.abc import Mapping, Sequence
@@ -160,7 +161,7 @@ def shared_base_offsets(arrays: Sequence[Any]) -> tuple[np.ndarray, list[int]] |
             return None
         offsets.append(offset)
     spans = sorted((offset, offset + array.size) for offset, array in zip(offsets, arrays))
-    if any(next_start < end for (_, end), (next_start, _) in zip(spans, spans[1:])):
+    if any(next_start < end for (_, end), (next_start, _) in itertools.pairwise(spans)):
         return None  # overlapping slices could not each keep their own slot
     if base.size - sum(array.size for array in arrays) > MAX_UNLOGGED_BASE_VALUES:
         return None
