@@ -22,13 +22,16 @@ Layout of an episode ``.rrd``:
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -131,34 +134,155 @@ class _RecordingThreads:
             cleanup()
 
 
-def _send_blueprint(recording: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
-    """Send ``blueprint`` as the recording's default, then close the blueprint's own stream.
+class _LoggedMessages:
+    """Stands in for a ``RecordingStream`` and keeps what is logged to it, as arrow arrays.
 
-    ``RecordingStream.send_blueprint`` builds the blueprint in a temporary stream that it never
-    disconnects, which leaves two native threads behind per call (rerun-sdk 0.41). This does the
-    same steps and disconnects that stream; on any other rerun version it falls back to the
-    public call.
+    ``log`` takes what ``RecordingStream.log`` takes; :meth:`replay` logs the same components
+    again to a real stream, without the archetypes' conversion to arrow.
     """
-    try:
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[str, dict[Any, pa.Array], bool]] = []
+
+    def log(self, entity_path: str, entity: Any, *extra: Any, static: bool = False, strict: bool | None = None) -> None:
+        if not isinstance(entity_path, str):
+            raise TypeError(f"entity path {entity_path!r} is not a string")
+        components: dict[Any, pa.Array] = {}
+        for item in (entity, *extra):
+            as_batches = getattr(item, "as_component_batches", None)
+            for batch in as_batches() if as_batches is not None else item:
+                array = batch.as_arrow_array()
+                if array is not None:
+                    components.setdefault(batch.component_descriptor(), array)
+        self.messages.append((entity_path, components, bool(static)))
+
+    def replay(self, stream: rr.RecordingStream) -> None:
+        """Log every kept message to ``stream``."""
+        native = stream.to_native()
+        for entity_path, components, static in self.messages:
+            rr.bindings.log_arrow_msg(entity_path, components=components, static_=static, recording=native)
+
+
+class _CachedBlueprint:
+    """A default blueprint logged once, sent to any number of recordings.
+
+    ``RecordingStream.send_blueprint`` builds the blueprint in a temporary stream each time
+    (about 4 ms: the archetypes, a stream and its threads), and that stream is never
+    disconnected, which leaves two native threads behind per call (rerun-sdk 0.41). This keeps
+    one blueprint stream and the blueprint's components as arrow arrays: :meth:`send` logs them
+    again into a fresh in-memory sink of that stream and hands the sink's messages to the
+    recording (rerun's send consumes them), well under a millisecond.
+
+    Every file then holds the same blueprint (same store id, same contents): a viewer that opens
+    several episodes of one layout sees one blueprint.
+    """
+
+    def __init__(self, blueprint: rrb.Blueprint) -> None:
         from rerun.recording_stream import RecordingStream
 
-        stream = RecordingStream._from_native(
+        self._messages = _LoggedMessages()
+        blueprint.to_blueprint()._log_to_stream(self._messages)
+        self._stream = RecordingStream._from_native(
             rr.bindings.new_blueprint(
                 application_id=APPLICATION_ID, make_default=False, make_thread_default=False, default_enabled=True
             )
         )
-        stream.set_time("blueprint", sequence=0)
-        blueprint.to_blueprint()._log_to_stream(stream)
-        memory = stream.memory_recording()
-        rr.bindings.send_blueprint(memory.storage, True, True, recording=recording.to_native())
+        self._lock = threading.Lock()
+        _RecordingThreads.opened()
+
+    def send(self, recording: rr.RecordingStream) -> None:
+        """Send the blueprint to ``recording`` as its active default."""
+        with self._lock:
+            stream = self._stream
+            stream.set_time("blueprint", sequence=0)  # a per-thread setting: set it every time
+            self._messages.replay(stream)
+            memory = stream.memory_recording()  # takes over what the stream holds
+            rr.bindings.send_blueprint(memory.storage, True, True, recording=recording.to_native())
+
+
+#: Blueprints kept for reuse, most recently used last: at most this many layouts.
+MAX_CACHED_BLUEPRINTS = 8
+
+_blueprints: OrderedDict[tuple, _CachedBlueprint] = OrderedDict()
+_blueprints_lock = threading.Lock()
+# Blueprints made before a fork: a forked child never touches (nor frees) their streams.
+_inherited_blueprints: list[_CachedBlueprint] = []
+
+
+def _cached_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> _CachedBlueprint:
+    """The :class:`_CachedBlueprint` of ``build_blueprint(layout, meta)``, made once per layout.
+
+    A blueprint dropped from the cache is left to the sweep of orphaned recordings (see
+    :class:`_RecordingThreads`), since another thread may still be sending it.
+    """
+    key = (os.getpid(), tuple(layout), tuple(meta.get("unknowns") or ()))
+    with _blueprints_lock:
+        for stale in [other for other in _blueprints if other[0] != key[0]]:
+            _inherited_blueprints.append(_blueprints.pop(stale))
+        cached = _blueprints.get(key)
+        if cached is not None:
+            _blueprints.move_to_end(key)
+            return cached
+    made = _CachedBlueprint(build_blueprint(layout, meta))
+    with _blueprints_lock:
+        cached = _blueprints.setdefault(key, made)  # another thread may have made it meanwhile
+        evicted = len(_blueprints) - MAX_CACHED_BLUEPRINTS
+        while len(_blueprints) > MAX_CACHED_BLUEPRINTS:
+            _blueprints.popitem(last=False)
+    for _ in range(max(evicted, 0) + (cached is not made)):
+        _RecordingThreads.finished()
+    return cached
+
+
+def _send_blueprint(recording: rr.RecordingStream, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
+    """Send the default blueprint of ``layout`` to ``recording`` (see :class:`_CachedBlueprint`).
+
+    On a rerun version without the bindings used here, falls back to the public call.
+    """
+    try:
+        cached = _cached_blueprint(layout, meta)
     except (AttributeError, ImportError, TypeError):
-        recording.send_blueprint(blueprint, make_active=True, make_default=True)
+        recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
         return
-    stream.flush()
-    stream.disconnect()
-    del stream, memory
-    _RecordingThreads.opened()
-    _RecordingThreads.finished()
+    cached.send(recording)
+
+
+@functools.lru_cache(maxsize=16)
+def _series_lines(layout: tuple[SeriesSpec, ...]) -> _LoggedMessages:
+    """The static ``SeriesLines`` (names and colours) of every series of ``layout``, as arrow."""
+    messages = _LoggedMessages()
+    for spec in layout:
+        if spec.name == TIME_SERIES:
+            continue
+        if spec.name == "info/truth":
+            colors = [TRUTH_COLOR] * spec.width
+        else:
+            colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
+        messages.log(entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True)
+    return messages
+
+
+@functools.lru_cache(maxsize=1)
+def _scalars_descriptor() -> Any:
+    """Rerun's component descriptor of ``Scalars:scalars``."""
+    return next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).component_descriptor()
+
+
+@functools.lru_cache(maxsize=32)
+def _list_offsets(count: int, width: int) -> pa.Array:
+    """Offsets of ``count`` lists of ``width`` values each, as an int32 arrow array."""
+    return pa.array(np.arange(count + 1, dtype=np.int32) * np.int32(width), pa.int32())
+
+
+def _scalars_column(values: np.ndarray) -> pa.Array:
+    """Values of shape (k, width) as the arrow array ``Scalars.columns`` makes: k lists of width."""
+    count, width = values.shape
+    flat = pa.array(np.ascontiguousarray(values, dtype=np.float64).reshape(-1), pa.float64())
+    return pa.ListArray.from_arrays(_list_offsets(count, width), flat)
+
+
+#: Largest number of values in one column sent without rerun's column API (int32 list offsets).
+_MAX_DIRECT_COLUMN_VALUES = 2**31 - 1
 
 
 class RrdEpisodeWriter:
@@ -193,18 +317,9 @@ class RrdEpisodeWriter:
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
         self._send_time = meta.get("time_source") != "obs/t"
-        for spec in layout:
-            if spec.name == TIME_SERIES:
-                continue
-            if spec.name == "info/truth":
-                colors = [TRUTH_COLOR] * spec.width
-            else:
-                colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
-            self._recording.log(
-                entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True
-            )
+        _series_lines(tuple(layout)).replay(self._recording)
         self.write_meta(meta)
-        _send_blueprint(self._recording, build_blueprint(layout, meta))
+        _send_blueprint(self._recording, layout, meta)
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Log (or replace) the static metadata document and its JSON form."""
@@ -232,15 +347,20 @@ class RrdEpisodeWriter:
         columns : sequence of (str, numpy.ndarray of shape (k, width))
             Series name and values.
         """
-        indexes = [
-            _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time)),
-            rr.TimeColumn(STEP_TIMELINE, sequence=steps),
-        ]
-        send = self._recording.send_columns
-        if self._send_time:
-            send(entity_path(TIME_SERIES), indexes=indexes, columns=rr.Scalars.columns(scalars=time))
-        for name, values in columns:
-            send(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+        sim_time = _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time))
+        step = rr.TimeColumn(STEP_TIMELINE, sequence=steps)
+        indexes = [sim_time, step]
+        timelines = {SIM_TIME_TIMELINE: sim_time.as_arrow_array(), STEP_TIMELINE: step.as_arrow_array()}
+        series = [(TIME_SERIES, time.reshape(-1, 1))] if self._send_time else []
+        series += columns
+        native = self._recording.to_native()
+        for name, values in series:
+            if values.size <= _MAX_DIRECT_COLUMN_VALUES:
+                # What send_columns(Scalars.columns(...)) sends, without its per-call conversions.
+                components = {_scalars_descriptor(): _scalars_column(values)}
+                rr.bindings.send_arrow_chunk(entity_path(name), timelines=timelines, components=components, recording=native)
+            else:
+                self._recording.send_columns(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
         self._recording.flush(timeout_sec=0)
 
     def wait(self) -> None:
