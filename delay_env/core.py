@@ -10,7 +10,8 @@ The plant (``SCENARIOS.md``)::
           + sum_kernels int_lo^hi w(xi) [A x(t - xi) + B u(t - xi)] dxi    (18), (21)
           + W(t)                                                          (Remark 1)
 
-**History.** A ring buffer of M = ceil(h_max/dt) + 4 grid points per sub-env holds x, the left
+**History.** A ring buffer of M >= ceil(h_max/dt) + 4 grid points (a power of two), shaped
+(M, N, 5, n) so that a batch step walks each ring point of all sub-envs contiguously, holds x, the left
 and right derivatives of x (they differ where a delayed value jumps, e.g. Example 1's initial
 jump seen at t = h), and the prefix integrals P0(t) = int_0^t x and P1(t) = int_0^t s x(s) ds.
 Between grid points x is the two-sided cubic Hermite interpolant (error O(dt^4)); kernels are
@@ -124,8 +125,19 @@ def _entry_list(matrix, rows: int, is_b: int, param_index: dict[str, int]):
 
 
 def history_length(scenario: Scenario) -> int:
-    """M, the ring buffer's length in grid points: O(h_max/dt), never O(duration/dt)."""
+    """Grid points the ring buffer must hold: O(h_max/dt), never O(duration/dt)."""
     return int(math.ceil(scenario.h_max / scenario.dt)) + 4
+
+
+def ring_size(points: int) -> int:
+    """M, the ring's length for at least `points` grid points: the next power of two, so that
+    the ring index k mod M is the bit mask k & (M - 1) (k >= 0)."""
+    return 1 << max(int(points) - 1, 1).bit_length()
+
+
+def ring_length(pi: np.ndarray) -> int:
+    """M of packed plant arrays (`pack_plant`): the history ring's first axis."""
+    return int(pi[pi[IS_DIMS] + D_M])
 
 
 def pack_plant(
@@ -147,8 +159,10 @@ def pack_plant(
     divergence_bound : float
         |x| beyond which a sub-env is reported diverged.
     history : int, optional
-        Ring length M in grid points (default `history_length`); a whole trajectory when
-        larger than the episode.
+        Grid points the ring must hold (default `history_length`); a whole trajectory when
+        larger than the episode. The ring's length M is `ring_size` of it: allocate the
+        history as ``(ring_length(pi), N, 5, n)`` (ring point first: a batch step reads and
+        writes each ring point of all sub-envs contiguously).
     """
     n, p = scenario.states, scenario.inputs
     params = scenario.params
@@ -267,7 +281,7 @@ def pack_plant(
     dt = scenario.dt
     floats.set(FS_SCAL, [dt, 1e-7 * dt, scenario.measurement.noise_std, divergence_bound])
     dims = [
-        n, p, T, Q, len(params), len(colkind), history or history_length(scenario), sines, jumps,
+        n, p, T, Q, len(params), len(colkind), ring_size(history or history_length(scenario)), sines, jumps,
         int(scenario.forcing is not None), int(upast is not None),
         len(init.past_t), len(ecol), len(kcol), scenario.n_steps,
     ]
@@ -487,14 +501,14 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
         s = 0.0
     if k == 0:
         for l in range(n):
-            x0 = hist[i, 0, H_X, l]
-            d0 = hist[i, 0, H_XDR, l]
+            x0 = hist[0, i, H_X, l]
+            d0 = hist[0, i, H_XDR, l]
             out[o + l] = x0 + s * d0
             out[o + n + l] = d0
         return
     j, tau = _hermite_interval(k, s, s_ref, dt, tol, M)
-    a = j % M
-    b = (j + 1) % M
+    a = j & (M - 1)
+    b = (j + 1) & (M - 1)
     t2 = tau * tau
     t3 = t2 * tau
     h00 = 2 * t3 - 3 * t2 + 1
@@ -506,10 +520,10 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
     d10 = 3 * t2 - 4 * tau + 1
     d11 = 3 * t2 - 2 * tau
     for l in range(n):
-        xa = hist[i, a, H_X, l]
-        xb = hist[i, b, H_X, l]
-        ma = hist[i, a, H_XDR, l]
-        mb = hist[i, b, H_XDL, l]
+        xa = hist[a, i, H_X, l]
+        xb = hist[b, i, H_X, l]
+        ma = hist[a, i, H_XDR, l]
+        mb = hist[b, i, H_XDL, l]
         out[o + l] = h00 * xa + h10 * ma + h01 * xb + h11 * mb
         out[o + n + l] = d00 * (xa - xb) + d10 * ma + d11 * mb
 
@@ -538,14 +552,14 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
         return
     if k == 0:
         for l in range(n):
-            x0 = hist[i, 0, H_X, l]
-            d0 = hist[i, 0, H_XDR, l]
+            x0 = hist[0, i, H_X, l]
+            d0 = hist[0, i, H_XDR, l]
             out[o0 + l] = x0 * s + 0.5 * d0 * s * s
             out[o1 + l] = 0.5 * x0 * s * s + d0 * s * s * s / 3.0
         return
     j, tau = _hermite_interval(k, s, s + 1.0, dt, tol, M)
-    a = j % M
-    b = (j + 1) % M
+    a = j & (M - 1)
+    b = (j + 1) & (M - 1)
     t2 = tau * tau
     t3 = t2 * tau
     t4 = t3 * tau
@@ -562,14 +576,14 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
     m11 = 0.2 * t5 - 0.25 * t4
     tj = j * dt
     for l in range(n):
-        xa = hist[i, a, H_X, l]
-        xb = hist[i, b, H_X, l]
-        ma = hist[i, a, H_XDR, l] * dt
-        mb = hist[i, b, H_XDL, l] * dt
+        xa = hist[a, i, H_X, l]
+        xb = hist[b, i, H_X, l]
+        ma = hist[a, i, H_XDR, l] * dt
+        mb = hist[b, i, H_XDL, l] * dt
         i0 = dt * (g00 * xa + g10 * ma + g01 * xb + g11 * mb)
         i1 = tj * i0 + dt * dt * (m00 * xa + m10 * ma + m01 * xb + m11 * mb)
-        out[o0 + l] = hist[i, a, H_P0, l] + i0
-        out[o1 + l] = hist[i, a, H_P1, l] + i1
+        out[o0 + l] = hist[a, i, H_P0, l] + i0
+        out[o1 + l] = hist[a, i, H_P1, l] + i1
 
 
 @_jit
@@ -590,29 +604,29 @@ def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     n = _dim(pi, D_N)
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
-    b = k % M
+    b = k & (M - 1)
     if k == 0:
         for l in range(n):
-            hist[i, b, H_X, l] = xs[xo + l]
-            hist[i, b, H_XDL, l] = dls[dlo + l]
-            hist[i, b, H_XDR, l] = drs[dro + l]
-            hist[i, b, H_P0, l] = 0.0
-            hist[i, b, H_P1, l] = 0.0
+            hist[b, i, H_X, l] = xs[xo + l]
+            hist[b, i, H_XDL, l] = dls[dlo + l]
+            hist[b, i, H_XDR, l] = drs[dro + l]
+            hist[b, i, H_P0, l] = 0.0
+            hist[b, i, H_P1, l] = 0.0
         return
-    a = (k - 1) % M
+    a = (k - 1) & (M - 1)
     ta = (k - 1) * dt
     for l in range(n):
-        xa = hist[i, a, H_X, l]
-        ma = hist[i, a, H_XDR, l] * dt
+        xa = hist[a, i, H_X, l]
+        ma = hist[a, i, H_XDR, l] * dt
         x1 = xs[xo + l]
         mb = dls[dlo + l] * dt
         i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * x1 - mb / 12.0)
         i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * x1 - mb / 20.0)
-        hist[i, b, H_P0, l] = hist[i, a, H_P0, l] + i0
-        hist[i, b, H_P1, l] = hist[i, a, H_P1, l] + i1
-        hist[i, b, H_X, l] = x1
-        hist[i, b, H_XDL, l] = dls[dlo + l]
-        hist[i, b, H_XDR, l] = drs[dro + l]
+        hist[b, i, H_P0, l] = hist[a, i, H_P0, l] + i0
+        hist[b, i, H_P1, l] = hist[a, i, H_P1, l] + i1
+        hist[b, i, H_X, l] = x1
+        hist[b, i, H_XDL, l] = dls[dlo + l]
+        hist[b, i, H_XDR, l] = drs[dro + l]
 
 
 @_hot
@@ -1021,13 +1035,13 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     noise_std = pf[sc + 2]
     t = k * dt
     M = _dim(pi, D_M)
-    b = k % M
+    b = k & (M - 1)
     o = 0
     out[i, o] = t
     o += 1
     for l in range(n):
-        out[i, o + l] = hist[i, b, H_X, l] + noise_std * noise[no + l]
-        out[i, o + n + l] = hist[i, b, H_XDR, l] + noise_std * noise[no + n + l]
+        out[i, o + l] = hist[b, i, H_X, l] + noise_std * noise[no + l]
+        out[i, o + n + l] = hist[b, i, H_XDR, l] + noise_std * noise[no + n + l]
     o += 2 * n
     if p > 0:
         input_value_at(sig, so, t, t + 1.0, pi, pf, work, uo)
@@ -1096,11 +1110,11 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
         for r in range(T * n):
             work[sro + r] = t + 1.0  # right limits, as the observed x'(t)
         for l in range(n):
-            work[xso + l] = hist[i, b, H_X, l]
+            work[xso + l] = hist[b, i, H_X, l]
         plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True,
                   work, sro, work, fo, jac0, False, work, rhso)
         for l in range(n):
-            out[i, res0 + l] = hist[i, b, H_XDR, l] - work[fo + l]
+            out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
         total = 0.0
         for c in range(U):
             e = abs(th[tho + c] - out[i, truth0 + c])
@@ -1111,7 +1125,7 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     diverged = 0.0
     bound = pf[sc + 3]
     for l in range(n):
-        v = hist[i, b, H_X, l]
+        v = hist[b, i, H_X, l]
         if not (abs(v) <= bound):
             diverged = 1.0
     out[i, o + 1] = diverged
@@ -1147,9 +1161,9 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
         kstep[i] = 0
         for l in range(n):
             work[xso + l] = pf[x0_0 + l]
-            hist[i, 0, H_X, l] = pf[x0_0 + l]
-            hist[i, 0, H_XDR, l] = 0.0
-            hist[i, 0, H_XDL, l] = 0.0
+            hist[0, i, H_X, l] = pf[x0_0 + l]
+            hist[0, i, H_XDR, l] = 0.0
+            hist[0, i, H_XDL, l] = 0.0
         param_values_at(0.5 * dt, pi, pf, theta, 0, False, work, pvo)
         step_s_refs(0.5 * dt, pi, pf, work, pvo, work, sro)
         param_values_at(0.0, pi, pf, theta, 0, False, work, pvo)
@@ -1189,33 +1203,33 @@ def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, wor
     tho = i * U
     k = kstep[i]
     tn = k * dt
-    b = k % M
+    b = k & (M - 1)
     param_values_at(tn + 0.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
     step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
     for l in range(n):
-        work[k1 + l] = hist[i, b, H_XDR, l]
+        work[k1 + l] = hist[b, i, H_XDR, l]
     if method == 0:
         # classical RK4 on the dense history
         for l in range(n):
-            work[xso + l] = hist[i, b, H_X, l] + 0.5 * dt * work[k1 + l]
+            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
         plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
                   flat_theta, tho, False, work, sro, work, k2, jac0, False, work, rhso)
         for l in range(n):
-            work[xso + l] = hist[i, b, H_X, l] + 0.5 * dt * work[k2 + l]
+            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
         plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
                   flat_theta, tho, False, work, sro, work, k3, jac0, False, work, rhso)
         for l in range(n):
-            work[xso + l] = hist[i, b, H_X, l] + dt * work[k3 + l]
+            work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
         param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
         plant_rhs(tn + dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
                   flat_theta, tho, False, work, sro, work, k4, jac0, False, work, rhso)
         for l in range(n):
-            work[x1 + l] = hist[i, b, H_X, l] + dt / 6.0 * (
+            work[x1 + l] = hist[b, i, H_X, l] + dt / 6.0 * (
                 work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
             )
     else:
         for l in range(n):
-            work[x1 + l] = hist[i, b, H_X, l] + dt * work[k1 + l]
+            work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
         param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
     # derivatives at the new grid point: left (this step's sides), right (the next step's)
     plant_rhs(tn + dt, work, x1, hist, i, k, flat_sigs, so, pi, pf, work, pvo, flat_theta,
@@ -1341,9 +1355,9 @@ def residual_and_jacobian_at(t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, p
     rhso = xso + n
     for r in range(T * n):
         work[sro + r] = t + 1.0
-    b = k % M
+    b = k & (M - 1)
     for l in range(n):
-        work[xso + l] = hist[i, b, H_X, l]
+        work[xso + l] = hist[b, i, H_X, l]
     plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, pv, 0, th, tho, True, work, sro,
               work, fo, jac, True, work, rhso)
     for l in range(n):
@@ -1381,9 +1395,9 @@ def eval_at_times(ks, hist, sig, pi, pf, theta, last, out_f, out_jac, work):
         param_values_at(t, pi, pf, theta, 0, True, pv, 0)
         for r in range(T * n):
             work[sro + r] = t + 1.0
-        b = k % M
+        b = k & (M - 1)
         for l in range(n):
-            work[xso + l] = hist[0, b, H_X, l]
+            work[xso + l] = hist[b, 0, H_X, l]
         plant_rhs(t, work, xso, hist, 0, last, sig, 0, pi, pf, pv, 0, theta, 0, True, work, sro,
                   work, fo, jac, True, work, wo)
         for l in range(n):

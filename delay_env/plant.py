@@ -88,7 +88,7 @@ class Plant:
             divergence_bound=divergence_bound, history=history,
         )
         self.history_length = int(self.pi[self.pi[core.IS_DIMS] + core.D_M])
-        self.hist = np.zeros((N, self.history_length, 5, n))
+        self.hist = np.zeros((self.history_length, N, 5, n))
         self.kstep = np.zeros(N, dtype=np.int64)
         self.signal_width = p * (1 + 3 * self.sines + 2 * self.jumps)
         self.sigs = np.zeros((N, max(self.signal_width, 1)))
@@ -147,7 +147,7 @@ class Plant:
     def state(self, i: int = 0) -> np.ndarray:
         """The true (noise-free) x of sub-env i now, shape (n,)."""
         k = self.kstep[i]
-        return self.hist[i, k % self.history_length, core.H_X].copy()
+        return self.hist[k % self.history_length, i, core.H_X].copy()
 
     def time(self, i: int = 0) -> float:
         return float(self.kstep[i] * self.scenario.dt)
@@ -254,8 +254,8 @@ def simulate(
         rows[k + 1] = plant.step(theta, [rng])[0]
     M = plant.history_length
     idx = np.arange(steps + 1) % M
-    x = plant.hist[0, idx, core.H_X].copy()
-    xdot = plant.hist[0, idx, core.H_XDR].copy()
+    x = plant.hist[idx, 0, core.H_X].copy()
+    xdot = plant.hist[idx, 0, core.H_XDR].copy()
     return Trajectory(
         scenario, rows[:, lay.t][:, 0].copy(), x, xdot, rows[:, lay.u].copy(),
         rows[:, lay.udot].copy(), rows[:, lay.w].copy(), rows[:, lay.truth].copy(), plant,

@@ -79,7 +79,7 @@ def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, ja
     ym = wo + 6 * w  # ... at -d
     b = k % M
     for j in range(n):
-        delta[j] = hist[i, b, 0, j] - x0[j]
+        delta[j] = hist[b, i, 0, j] - x0[j]
         for c in range(U):
             jac[j, c] = 0.0
     for term in range(T):
@@ -295,7 +295,7 @@ def sliding_mode_update(
     tflat = theta.reshape(-1)
     sflat = sigs.reshape(-1)
     sw = sigs.shape[1]
-    M = hist.shape[1]
+    M = hist.shape[0]
     shift = 1 if central else 0
     for i in range(N):
         k = kstep[i] + 1
@@ -314,9 +314,9 @@ def sliding_mode_update(
             a1 = (k - 1) % M
             a2 = (k - 2) % M
             for l in range(n):
-                central_d = (x_obs[i, l] - hist[i, a2, 0, l]) / (2.0 * dt)
-                hist[i, a1, 1, l] = central_d
-                hist[i, a1, 2, l] = central_d
+                central_d = (x_obs[i, l] - hist[a2, i, 0, l]) / (2.0 * dt)
+                hist[a1, i, 1, l] = central_d
+                hist[a1, i, 2, l] = central_d
         history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
         if law == LAW_B:
             # (45)-(49): each equation j with its own copies h_ij of the delays
@@ -325,7 +325,7 @@ def sliding_mode_update(
                 acc[c] = 0.0
             kb = k - shift
             for l in range(n):
-                wflat[xo + n + l] = hist[i, kb % M, 2, l]  # x' at t_kb
+                wflat[xo + n + l] = hist[kb % M, i, 2, l]  # x' at t_kb
             for j in range(n):
                 for c in range(U):
                     th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
@@ -399,7 +399,7 @@ def sliding_mode_update(
                                   delta, jac, wflat, wo)
             else:
                 for l in range(n):
-                    wflat[xo + n + l] = hist[i, bm, 2, l]  # the observed x' at t_km
+                    wflat[xo + n + l] = hist[bm, i, 2, l]  # the observed x' at t_km
                 residual_and_jacobian_at(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U,
                                          wflat, xo + n, pv, delta, jac, wflat, wo)
             for a in range(n):

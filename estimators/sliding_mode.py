@@ -246,7 +246,7 @@ class SlidingModeEstimator(Estimator):
         self._spacing = max(1, int(round(window / ((samples - 1) * dt)))) if samples > 1 else 1
         M = core.history_length(sc) + (samples - 1) * self._spacing
         self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps, history=M)
-        self._hist = np.zeros((N, M, 5, n))
+        self._hist = np.zeros((core.ring_length(self._pi), N, 5, n))
         self._kstep = np.zeros(N, dtype=np.int64)
         width = p * (1 + 3 * sines + 2 * jumps)
         self._sigs = np.zeros((N, max(width, 1)))

@@ -56,7 +56,7 @@ class BaselineEstimator(Estimator):
 
     After `_setup` the instance holds, for N sub-envs:
 
-    ``_hist`` (N, M, 5, n) history rings, ``_kstep`` (N,) last grid point, ``_sigs`` (N, width)
+    ``_hist`` (M, N, 5, n) history rings, ``_kstep`` (N,) last grid point, ``_sigs`` (N, width)
     packed inputs, ``_pi``, ``_pf`` the packed model, ``_work`` (N, W) scratch rows, ``_theta``
     (N, U) estimates, ``_low``, ``_high`` (U,) bounds.
     """
@@ -88,8 +88,8 @@ class BaselineEstimator(Estimator):
             jumps = max(jumps, m["input"].jump_t.shape[1])
         M = int(math.ceil((sc.h_max + extra_history) / dt)) + 8
         self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps, history=M)
-        self._M = M
-        self._hist = np.zeros((N, M, 5, n))
+        self._M = M = core.ring_length(self._pi)
+        self._hist = np.zeros((M, N, 5, n))
         self._kstep = np.zeros(N, dtype=np.int64)
         width = p * (1 + 3 * sines + 2 * jumps)
         self._sigs = np.zeros((N, max(width, 1)))

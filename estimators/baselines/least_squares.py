@@ -45,7 +45,7 @@ def push_all(x, xd, hist, kstep, pi, pf):
 def window_targets(hist, i, ks, q, measured, pi, pf, out):
     """x'(t_k) at the samples ks (K,): the stored measurement, or, without one, the centred
     least-squares slope of x over [t_k - q dt, t_k + q dt] (Savitzky-Golay, first derivative)."""
-    M = hist.shape[1]
+    M = hist.shape[0]
     n = hist.shape[3]
     dt = pf[core._fseg(pi, core.FS_SCAL)]
     norm = 0.0
@@ -55,12 +55,12 @@ def window_targets(hist, i, ks, q, measured, pi, pf, out):
         k = ks[a]
         for j in range(n):
             if measured or q == 0:
-                out[a, j] = hist[i, k % M, core.H_XDR, j]
+                out[a, j] = hist[k % M, i, core.H_XDR, j]
             else:
                 acc = 0.0
                 for l in range(1, q + 1):
-                    ahead = hist[i, (k + l) % M, core.H_X, j]
-                    acc += l * (ahead - hist[i, (k - l) % M, core.H_X, j])
+                    ahead = hist[(k + l) % M, i, core.H_X, j]
+                    acc += l * (ahead - hist[(k - l) % M, i, core.H_X, j])
                 out[a, j] = acc / (dt * norm)
 
 

@@ -471,18 +471,18 @@ def test_render_without_mode_returns_none():
 @pytest.mark.parametrize("name", ["example1", "example2", "example3"])
 def test_history_is_bounded_by_the_longest_delay_not_the_duration(name):
     """The history ring holds O(h_max/dt) points: its length is the same for a 10 s and a
-    10,000 s episode, and at most h_max/dt + 8."""
+    10,000 s episode, and below 2 (h_max/dt + 4) (the power of two above h_max/dt + 4)."""
     lengths = []
     for duration in (10.0, 10_000.0):
         env = gym.make("delay_env/DelayID-v0", scenario=builtin_dict(name, duration=duration))
-        lengths.append(env.unwrapped._plant.hist.shape[1])
+        lengths.append(env.unwrapped._plant.hist.shape[0])
         sc = env.unwrapped.scenario
     assert lengths[0] == lengths[1]
-    assert lengths[0] <= sc.h_max / sc.dt + 8
+    assert sc.h_max / sc.dt + 4 <= lengths[0] < 2 * (sc.h_max / sc.dt + 4)
 
 
 def test_long_episode_wraps_the_ring_and_stays_correct():
-    """Example 1 at dt = 0.01 with its 204-point ring, run 50 s (2.5 ring lengths per 5 s):
+    """Example 1 at dt = 0.01 with its 256-point ring, run 50 s (about 20 ring lengths):
     x(t) keeps matching a reference that keeps the whole trajectory (`simulate`)."""
     d = builtin_dict("example1", dt=0.01, duration=50.0)
     env = DelayIdEnv(d)
@@ -490,4 +490,4 @@ def test_long_episode_wraps_the_ring_and_stays_correct():
     xs = [env.step(np.array([1.0]))[0]["x"][0] for _ in range(5000)]
     tr = delay_env.simulate(load_scenario(d))
     np.testing.assert_array_equal(np.array(xs), tr.x[1:, 0])
-    assert env._plant.hist.shape[1] < 300
+    assert env._plant.hist.shape[0] < 300

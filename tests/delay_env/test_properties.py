@@ -98,10 +98,12 @@ def test_same_seed_same_episode_and_batch_equals_singles(d, seed):
 @settings(max_examples=60, **SETTINGS)
 @given(d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True))
 def test_history_length_depends_on_h_max_not_duration(d):
-    """The ring holds ceil(h_max / dt) + a few points, whatever the duration."""
+    """The ring holds ceil(h_max / dt) + 4 points rounded up to a power of two, whatever the
+    duration."""
     longer = copy.deepcopy(d)
     longer["duration"] = d["duration"] * 1000
     a, b = DelayIdEnv(d), DelayIdEnv(longer)
     sc = a.scenario
-    assert a._plant.hist.shape[1] == b._plant.hist.shape[1]
-    assert a._plant.hist.shape[1] <= np.ceil(sc.h_max / sc.dt) + 8
+    assert a._plant.hist.shape[0] == b._plant.hist.shape[0]
+    needed = np.ceil(sc.h_max / sc.dt) + 4
+    assert needed <= a._plant.hist.shape[0] < 2 * needed
