@@ -101,20 +101,37 @@ class _SeriesBuffer:
     spec : SeriesSpec
     values : numpy.ndarray, shape (capacity, *batch, *spec.shape)
         float64 storage.
-    rows : list of numpy.ndarray or None
+    rows : list of numpy.ndarray, numpy.ndarray or None
         ``values[i]`` as views (filled with ``rows[i][...] = value``, which is about twice as
-        fast as ``values[i] = value``); None for a scalar series of a single env.
+        fast as ``values[i] = value``), made on first use; ``values`` itself for a series
+        kept in a shared row (see :meth:`use_storage`); None for a scalar series of a single
+        env.
     """
 
     def __init__(self, spec: SeriesSpec, capacity: int, batch: tuple[int, ...]) -> None:
         self.spec = spec
         self.values = np.full((capacity, *batch, *spec.shape), np.nan)
-        self.rows = list(self.values) if self.values.ndim > 1 else None
+        self._rows: list[np.ndarray] | np.ndarray | None = None
+
+    @property
+    def scalar(self) -> bool:
+        """Whether this is a scalar series of a single env (one float per row, no ``rows``)."""
+        return self.values.ndim == 1
+
+    @property
+    def rows(self) -> list[np.ndarray] | np.ndarray | None:
+        if self._rows is None and self.values.ndim > 1:
+            self._rows = list(self.values)  # about 0.1 ms per 1000 rows: only when needed
+        return self._rows
 
     def use_storage(self, values: np.ndarray) -> None:
-        """Keep the rows in ``values`` (a view of shape (capacity, *spec.shape)) from now on."""
+        """Keep the rows in ``values`` (a view of shape (capacity, *spec.shape)) from now on.
+
+        Such a series is filled row by row only on the steps that miss the shared-row fast
+        path, so ``rows`` is ``values`` itself (no views made).
+        """
         self.values = values
-        self.rows = list(values)
+        self._rows = values
 
 
 #: The shared-row fast path copies the whole base array every step: it is used only when the
@@ -410,8 +427,9 @@ def _copy_step(targets, row: int, source: Any, whole: bool) -> None:
             value = source
         else:
             value = source.get(key, _NAN) if isinstance(source, Mapping) else source[key]
-        if buffer.rows is not None:
-            buffer.rows[row][...] = value
+        rows = buffer._rows
+        if rows is not None:
+            rows[row][...] = value
         else:
             buffer.values[row] = value
 
@@ -604,7 +622,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
                 values[row] = observation[key]
         else:
             _copy_step(self._observation_targets, row, observation, True)
-        if self._action_buffer.rows is None:
+        if self._action_buffer.scalar:
             self._action_buffer.values[row] = action
         for values, key in self._info_scalars:
             values[row] = info.get(key, _NAN)
@@ -638,17 +656,17 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             shared_plan = self._share_base_row(observation, info)
             self._uses_shared_row = shared_plan[0] is not None
             targets = self._observation_targets
-            dict_rows = [(buffer.rows, key) for buffer, key in targets if buffer.rows is not None]
+            dict_rows = [(buffer.rows, key) for buffer, key in targets if not buffer.scalar]
             self._observation_rows = dict_rows if self._observation_is_dict else []
-            self._observation_scalars = [(buffer.values, key) for buffer, key in targets if buffer.rows is None]
+            self._observation_scalars = [(buffer.values, key) for buffer, key in targets if buffer.scalar]
             # A scalar action goes through _copy_scalars; its stand-in row list drops assignments.
-            action_rows = self._action_buffer.rows or _ScalarRows()
-            info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if buffer.rows is not None]
-            self._info_scalars = [(buffer.values, key) for buffer, key in self._info_targets if buffer.rows is None]
+            action_rows = _ScalarRows() if self._action_buffer.scalar else self._action_buffer.rows
+            info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if not buffer.scalar]
+            self._info_scalars = [(buffer.values, key) for buffer, key in self._info_targets if buffer.scalar]
             has_scalars = bool(
                 self._observation_scalars
                 or not self._observation_is_dict
-                or self._action_buffer.rows is None
+                or self._action_buffer.scalar
                 or self._info_scalars
             )
             self._hot_plan = (
@@ -688,9 +706,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         """
         if not self._observation_is_dict:
             return (None,) * 6
-        targets = [(buffer, observation[key], key) for buffer, key in self._observation_targets if buffer.rows is not None]
+        targets = [(buffer, observation[key], key) for buffer, key in self._observation_targets if not buffer.scalar]
         observation_count = len(targets)
-        targets += [(buffer, info[key], key) for buffer, key in self._info_targets if buffer.rows is not None]
+        targets += [(buffer, info[key], key) for buffer, key in self._info_targets if not buffer.scalar]
         found = shared_base_offsets([array for _, array, _ in targets]) if observation_count else None
         if found is None:
             return (None,) * 6
