@@ -335,8 +335,9 @@ class RrdEpisodeWriter:
     ) -> None:
         """Send ``k`` steps of every series as columns and start writing them to the file.
 
-        The encoding runs on rerun's own threads; :meth:`wait` blocks until the data is in the
-        file, so other work (the MCAP chunk) can be done in between.
+        The encoding runs on rerun's own threads (the batcher is off: every chunk goes straight
+        to the file sink's thread); :meth:`wait` blocks until the data is in the file, so other
+        work (the MCAP chunk) can be done in between.
 
         Parameters
         ----------
@@ -361,7 +362,6 @@ class RrdEpisodeWriter:
                 rr.bindings.send_arrow_chunk(entity_path(name), timelines=timelines, components=components, recording=native)
             else:
                 self._recording.send_columns(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
-        self._recording.flush(timeout_sec=0)
 
     def wait(self) -> None:
         """Block until everything sent so far is written to the file."""
@@ -373,8 +373,7 @@ class RrdEpisodeWriter:
             return
         self._closed = True
         try:
-            self._recording.flush()
-            self._recording.disconnect()
+            self._recording.disconnect()  # flushes first, then closes the file sink
         finally:
             self._recording = None  # the last reference: lets the sweep free its threads
             _RecordingThreads.finished()
