@@ -855,6 +855,79 @@ def plant_rhs(
 
 
 @_hot
+def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, pvo, sro, fo, ao,
+                     jac0, wo):
+    """The right-hand side at time t as an affine map of the state: f(t, xs) = F + A0 xs.
+
+    F = work[fo:fo+n] collects what depends on t only (delayed values, the input, the kernels,
+    the forcing); A0 = work[ao:ao+n*n] (row-major) the entries of the terms whose delay is zero
+    or less. An RK4 step evaluates this twice (midpoint, end) instead of `plant_rhs` four
+    times; `plant_rhs` is the same sum. pv at work[pvo:] (`param_values_at`), th[tho:] the
+    unknown kernel weights when use_theta, srefs at work[sro:], scratch from work[wo:]
+    (`rhs_scratch` floats)."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    T = _dim(pi, D_T)
+    for j in range(n):
+        work[fo + j] = 0.0
+        for l in range(n):
+            work[ao + j * n + l] = 0.0
+    xd = wo
+    ud = wo + 2 * n
+    tdidx0 = _iseg(pi, IS_TDIDX)
+    tdval0 = _fseg(pi, FS_TDVAL)
+    eoff0 = _iseg(pi, IS_EOFF)
+    ecol0 = _iseg(pi, IS_ECOL)
+    eisb0 = _iseg(pi, IS_EISB)
+    eidx0 = _iseg(pi, IS_EIDX)
+    ec0 = _fseg(pi, FS_EC)
+    for term in range(T):
+        for j in range(n):
+            r = term * n + j
+            e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
+            if e_lo == e_hi:
+                continue
+            didx = pi[tdidx0 + r]
+            d = work[pvo + didx] if didx >= 0 else pf[tdval0 + r]
+            s = t - d
+            now = d <= 0.0  # x(t - d) is the stage state itself
+            if not now:
+                history_value_at(hist, i, k, s, work[sro + r], pi, pf, work, xd)
+            if p > 0:
+                input_value_at(sig, so, s, work[sro + r], pi, pf, work, ud)
+            for e in range(e_lo, e_hi):
+                col = pi[ecol0 + e]
+                idx = pi[eidx0 + e]
+                c = pf[ec0 + e]
+                val = c * work[pvo + idx] if idx >= 0 else c
+                if pi[eisb0 + e] == 1:
+                    work[fo + j] += val * work[ud + col]
+                elif now:
+                    work[ao + j * n + col] += val
+                else:
+                    work[fo + j] += val * work[xd + col]
+    if _dim(pi, D_Q) > 0:
+        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, use_theta, work, fo,
+                     jac0, False, work, wo + 2 * (n + p))
+    if _dim(pi, D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
+        fw0 = _fseg(pi, FS_FW)
+        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
+        for j in range(n):
+            work[fo + j] += pf[fa0 + j] * sw
+
+
+@_hot_inline
+def _affine_apply(work, fo, ao, n, xo, out):
+    """work[out:out+n] = F + A0 work[xo:xo+n] (see `plant_rhs_affine`)."""
+    for j in range(n):
+        acc = work[fo + j]
+        for l in range(n):
+            acc += work[ao + j * n + l] * work[xo + l]
+        work[out + j] = acc
+
+
+@_hot
 def _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
                  want_jac, work, wo):
     n = _dim(pi, D_N)
@@ -986,7 +1059,9 @@ def work_size(scenario: Scenario) -> int:
     for u in scenario.unknowns:
         if u.kind == "kernel":
             longest = max(longest, u.grid)
-    return int(rhs_scratch(scenario.states, scenario.inputs, longest)) + 8
+    n = scenario.states
+    # + F and A0 of `plant_rhs_affine` ahead of the scratch
+    return int(rhs_scratch(n, scenario.inputs, longest)) + n + n * n + 8
 
 
 @_hot
@@ -1111,8 +1186,9 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
             work[sro + r] = t + 1.0  # right limits, as the observed x'(t)
         for l in range(n):
             work[xso + l] = hist[b, i, H_X, l]
-        plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True,
-                  work, sro, work, fo, jac0, False, work, rhso)
+        plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, True, work, pvo, sro, rhso,
+                         rhso + n, jac0, rhso + n + n * n)
+        _affine_apply(work, rhso, rhso + n, n, xso, fo)
         for l in range(n):
             out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
         total = 0.0
@@ -1204,25 +1280,28 @@ def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, wor
     k = kstep[i]
     tn = k * dt
     b = k & (M - 1)
+    # f(t, xs) = F(t) + A0(t) xs: F and A0 once at the midpoint and once at the end
+    fo, ao, wo = rhso, rhso + n, rhso + n + n * n
     param_values_at(tn + 0.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
     step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
     for l in range(n):
         work[k1 + l] = hist[b, i, H_XDR, l]
     if method == 0:
         # classical RK4 on the dense history
+        plant_rhs_affine(tn + 0.5 * dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho,
+                         False, work, pvo, sro, fo, ao, jac0, wo)
         for l in range(n):
             work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
-        plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
-                  flat_theta, tho, False, work, sro, work, k2, jac0, False, work, rhso)
+        _affine_apply(work, fo, ao, n, xso, k2)
         for l in range(n):
             work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
-        plant_rhs(tn + 0.5 * dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
-                  flat_theta, tho, False, work, sro, work, k3, jac0, False, work, rhso)
+        _affine_apply(work, fo, ao, n, xso, k3)
+        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
+        plant_rhs_affine(tn + dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho, False,
+                         work, pvo, sro, fo, ao, jac0, wo)
         for l in range(n):
             work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
-        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
-        plant_rhs(tn + dt, work, xso, hist, i, k, flat_sigs, so, pi, pf, work, pvo,
-                  flat_theta, tho, False, work, sro, work, k4, jac0, False, work, rhso)
+        _affine_apply(work, fo, ao, n, xso, k4)
         for l in range(n):
             work[x1 + l] = hist[b, i, H_X, l] + dt / 6.0 * (
                 work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
@@ -1231,9 +1310,10 @@ def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, wor
         for l in range(n):
             work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
         param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
+        plant_rhs_affine(tn + dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho, False,
+                         work, pvo, sro, fo, ao, jac0, wo)
     # derivatives at the new grid point: left (this step's sides), right (the next step's)
-    plant_rhs(tn + dt, work, x1, hist, i, k, flat_sigs, so, pi, pf, work, pvo, flat_theta,
-              tho, False, work, sro, work, dxl, jac0, False, work, rhso)
+    _affine_apply(work, fo, ao, n, x1, dxl)
     if _needs_two_sided(tn + dt, pi, pf, work, pvo, flat_sigs, so):
         param_values_at(tn + 1.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
         step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
