@@ -1372,6 +1372,35 @@ def _validate(mask, theta, pi, pf, out):
 
 
 @_jit
+def batch_outcome(out, stepping, kstep, n_steps):
+    """What a vector step returns besides the rows, in one pass over the batch output `out`.
+
+    Returns (rewards, terminations, truncations, done, first_bad, any_terminated, any_done):
+    rewards are 0 where a sub-env did not step; done = terminated or truncated (reset next
+    step); first_bad the first sub-env whose action was refused (-1 if none)."""
+    N = out.shape[0]
+    w = out.shape[1]
+    rewards = np.zeros(N)
+    terminations = np.zeros(N, dtype=np.bool_)
+    truncations = np.zeros(N, dtype=np.bool_)
+    done = np.zeros(N, dtype=np.bool_)
+    first_bad = -1
+    any_terminated = False
+    any_done = False
+    for i in range(N):
+        if out[i, w - 2] > 0.0 and first_bad < 0:
+            first_bad = i
+        if stepping[i]:
+            rewards[i] = out[i, w - 4]
+            terminations[i] = out[i, w - 3] != 0.0
+            truncations[i] = kstep[i] >= n_steps
+            done[i] = terminations[i] or truncations[i]
+            any_terminated = any_terminated or terminations[i]
+            any_done = any_done or done[i]
+    return rewards, terminations, truncations, done, first_bad, any_terminated, any_done
+
+
+@_jit
 def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
     """Advance the sub-envs where mask is true by one dt; theta (N, U) is the estimate each
     holds over the step (checked: finite and within bounds, else nothing is changed).

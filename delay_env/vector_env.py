@@ -86,6 +86,8 @@ class DelayIdVectorEnv(VectorEnv):
         self._obs_keys = tuple(keys)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
+        self._any_reset_due = True
+        self._action_shape = (self.num_envs, sc.action_size)
         self._guess: dict = {}
         self.models: list[dict | None] = [None] * self.num_envs
         self._last_rows = np.full((self.num_envs, lay.width), np.nan)
@@ -119,6 +121,7 @@ class DelayIdVectorEnv(VectorEnv):
         infos["model"] = models
         infos["_model"] = mask.copy()
         self._needs_reset[mask] = False
+        self._any_reset_due = bool(self._needs_reset.any())
 
     def reset(self, *, seed=None, options: dict | None = None):
         opts = parse_reset_options(options, self.scenario)
@@ -145,35 +148,34 @@ class DelayIdVectorEnv(VectorEnv):
         return self._observation(rows), infos
 
     def step(self, actions):
-        actions = np.asarray(actions, dtype=np.float64)
-        shape = (self.num_envs, self.scenario.action_size)
-        if actions.shape != shape:
-            raise ValueError(f"actions must have shape {shape} (unknowns {self.unknowns}), "
-                             f"got {actions.shape}")
+        if type(actions) is not np.ndarray or actions.dtype != np.float64:
+            actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != self._action_shape:
+            raise ValueError(f"actions must have shape {self._action_shape} (unknowns "
+                             f"{self.unknowns}), got {actions.shape}")
         lay = self._lay
         to_reset = self._needs_reset
         stepping = ~to_reset
-        rows = self._plant.step(actions, self._rngs, stepping)
-        bad = np.flatnonzero(rows[:, lay.code] > 0.0)  # NaN rows: sub-envs not stepped
-        if bad.size:
-            i = int(bad[0])
-            col = int(rows[i, lay.code_col])
-            err = action_error(self.scenario, rows[i, lay.code], col, float(actions[i, col]))
-            raise ValueError(f"sub-env {i}: {err}")
+        plant = self._plant
+        rows = plant.step(actions, self._rngs, stepping)
+        rewards, terminations, truncations, done, bad, any_terminated, any_done = (
+            core.batch_outcome(rows, stepping, plant.kstep, plant.n_steps)
+        )
+        if bad >= 0:  # nothing was stepped
+            col = int(rows[bad, lay.code_col])
+            err = action_error(self.scenario, rows[bad, lay.code], col, float(actions[bad, col]))
+            raise ValueError(f"sub-env {bad}: {err}")
         infos: dict = {}
-        if to_reset.any():
+        if self._any_reset_due:
             self._reset_rows(to_reset.copy(), rows, infos)
-        diverged = rows[:, lay.diverged] != 0.0
-        terminations = diverged & stepping
-        truncations = (self._plant.kstep >= self._plant.n_steps) & stepping
         infos["truth"] = rows[:, lay.truth]
         infos["residual"] = rows[:, lay.residual]
         infos["error"] = rows[:, lay.error]
-        if terminations.any():
+        if any_terminated:
             infos["diverged"] = terminations.copy()
             infos["_diverged"] = terminations.copy()
-        self._needs_reset = terminations | truncations
-        rewards = np.where(stepping, rows[:, lay.reward], 0.0)
+        self._needs_reset = done
+        self._any_reset_due = any_done
         self._last_rows = rows
         return self._observation(rows), rewards, terminations, truncations, infos
 
