@@ -859,6 +859,8 @@ def commensurate_base(
     denominators = []
     for v in positive:
         ratio = float(v) / d_min
+        if not ratio <= max_multiple + 0.5:  # also inf, when d_min is subnormal
+            return None
         frac = Fraction(ratio).limit_denominator(max_multiple)
         if abs(ratio - float(frac)) > tol * max(1.0, ratio):
             return None

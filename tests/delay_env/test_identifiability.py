@@ -303,6 +303,8 @@ def test_commensurate_base():
     assert h == pytest.approx(0.1) and m == (3, 7)
     assert commensurate_base([1.0, 2**0.5]) is None
     assert commensurate_base([0.0]) == (0.0, (0,))
+    # a subnormal delay: the ratio overflows to inf; not commensurate, no crash
+    assert commensurate_base([1.0, 5e-324]) is None
 
 
 # ---------------------------------------------------------------------------------------
