@@ -283,6 +283,39 @@ def _row_template(channels: tuple[tuple[int, int], ...], capacity: int) -> _RowT
     return _RowTemplate(channels, capacity)
 
 
+@dataclass(frozen=True)
+class _LayoutRecords:
+    """The schema and channel records of one layout, encoded once (see :func:`_layout_records`)."""
+
+    schema: Schema
+    channels: tuple[Channel, ...]
+    schema_data: bytes
+    data: bytes  # the channel records
+    widths: tuple[tuple[int, int], ...]  # (channel id, width) per channel
+
+
+@functools.lru_cache(maxsize=16)
+def _layout_records(layout: tuple[SeriesSpec, ...]) -> _LayoutRecords:
+    """The ``delay_id.Series`` schema and one channel per series of ``layout`` (time excluded)."""
+    schema = Schema(id=1, name=SCHEMA_NAME, encoding="protobuf", data=series_file_descriptor_set())
+    channels = []
+    widths = []
+    for spec in layout:
+        if spec.name == TIME_SERIES:
+            continue
+        channel = Channel(
+            id=len(channels) + 1,
+            topic="/" + spec.name,
+            message_encoding="protobuf",
+            schema_id=schema.id,
+            metadata={"shape": json.dumps(list(spec.shape)), "dtype": spec.dtype, "labels": json.dumps(list(spec.labels))},
+        )
+        channels.append(channel)
+        widths.append((channel.id, spec.width))
+    data = b"".join(_record(channel) for channel in channels)
+    return _LayoutRecords(schema, tuple(channels), _record(schema), data, tuple(widths))
+
+
 class McapEpisodeWriter:
     """Streams one episode into one MCAP file, one chunk per block of steps.
 
@@ -316,6 +349,7 @@ class McapEpisodeWriter:
         self._end_time = 0
         self._rows: _RowTemplate | None = None
         self._names: list[str] = []
+        self._channel_records = b""  # encoded once per layout, written again in the summary
         self._closed = False
         self._write(MCAP_MAGIC + _record(Header(profile="", library=LIBRARY)))
         self._stream.flush()
@@ -326,26 +360,15 @@ class McapEpisodeWriter:
 
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Register the schema and one channel per series; write the metadata and attachment."""
-        schema = Schema(id=1, name=SCHEMA_NAME, encoding="protobuf", data=series_file_descriptor_set())
-        self._schemas.append(schema)
-        data = bytearray(_record(schema))
-        widths = []
-        for spec in layout:
-            if spec.name == TIME_SERIES:
-                continue
-            channel = Channel(
-                id=len(self._channels) + 1,
-                topic="/" + spec.name,
-                message_encoding="protobuf",
-                schema_id=schema.id,
-                metadata={"shape": json.dumps(list(spec.shape)), "dtype": spec.dtype, "labels": json.dumps(list(spec.labels))},
-            )
-            self._channels.append(channel)
+        records = _layout_records(tuple(layout))
+        self._schemas.append(records.schema)
+        self._channels.extend(records.channels)
+        self._channel_records = records.data
+        for channel in records.channels:
             self._channel_message_counts[channel.id] = 0
-            self._names.append(spec.name)
-            widths.append((channel.id, spec.width))
-            data += _record(channel)
-        self._write(bytes(data))
+        self._names.extend(channel.topic[1:] for channel in records.channels)
+        widths = records.widths
+        self._write(records.schema_data + records.data)
         self._prepare_rows(widths)
         self.write_metadata(EPISODE_METADATA, meta)
         source = meta.get("scenario_source")
@@ -470,7 +493,7 @@ class McapEpisodeWriter:
         summary_start = self._offset
         groups: list[tuple[Opcode, bytes]] = [
             (Opcode.SCHEMA, b"".join(_record(schema) for schema in self._schemas)),
-            (Opcode.CHANNEL, b"".join(_record(channel) for channel in self._channels)),
+            (Opcode.CHANNEL, self._channel_records),
             (
                 Opcode.STATISTICS,
                 _record(
