@@ -154,6 +154,8 @@ class EpisodeRecorder:
                     writer.write_metadata(EPISODE_END_METADATA, end)
             except Exception as error:  # still close the file
                 errors.append((writer.path, error))
+        # The .rrd last: rerun writes what it was sent on its own threads meanwhile.
+        for writer in reversed(self._writers):
             try:
                 writer.finish()
             except Exception as error:
