@@ -59,7 +59,7 @@ IS_COLREF = 17  # (U,) param index or kernel index
 NIS = 18
 
 # --- float segments ----------------------------------------------------------------------
-FS_SCAL = 0  # dt, tol, noise_std, divergence_bound
+FS_SCAL = 0  # dt, tol, noise_std, divergence_bound, 1/dt, tol/dt
 FS_PCOEF = 1  # (P*4,) constant: value; sine: mean, amplitude, omega, phase
 FS_PTAB_T = 2
 FS_PTAB_V = 3
@@ -88,6 +88,12 @@ H_X, H_XDL, H_XDR, H_P0, H_P1 = range(5)
 
 #: default bound on |x| beyond which an episode ends as diverged
 DIVERGENCE_BOUND = 1e8
+
+# reciprocals as constants: a multiplication costs a fraction of a division
+_SIXTH = 1.0 / 6.0
+_TWELFTH = 1.0 / 12.0
+_TWENTIETH = 1.0 / 20.0
+_THIRTIETH = 1.0 / 30.0
 
 
 # =========================================================================================
@@ -279,7 +285,8 @@ def pack_plant(
     floats.set(FS_UPAST, np.zeros(p) if upast is None else upast)
 
     dt = scenario.dt
-    floats.set(FS_SCAL, [dt, 1e-7 * dt, scenario.measurement.noise_std, divergence_bound])
+    tol = 1e-7 * dt
+    floats.set(FS_SCAL, [dt, tol, scenario.measurement.noise_std, divergence_bound, 1.0 / dt, tol / dt])
     dims = [
         n, p, T, Q, len(params), len(colkind), ring_size(history or history_length(scenario)), sines, jumps,
         int(scenario.forcing is not None), int(upast is not None),
@@ -389,12 +396,18 @@ def param_values_at(t, pi, pf, th, tho, use_theta, pv, pvo):
                 w = (t - pf[tt0 + m]) / (pf[tt0 + m + 1] - pf[tt0 + m])
                 pv[pvo + k] = (1.0 - w) * pf[tv0 + m] + w * pf[tv0 + m + 1]
     if use_theta:
-        U = _dim(pi, D_U)
-        ck0 = _iseg(pi, IS_COLKIND)
-        cr0 = _iseg(pi, IS_COLREF)
-        for c in range(U):
-            if pi[ck0 + c] == 0:
-                pv[pvo + pi[cr0 + c]] = th[tho + c]
+        substitute_theta(pi, th, tho, pv, pvo)
+
+
+@_hot_inline
+def substitute_theta(pi, th, tho, pv, pvo):
+    """pv[pvo + k] = th[tho + c] for each action column c that estimates parameter k."""
+    U = _dim(pi, D_U)
+    ck0 = _iseg(pi, IS_COLKIND)
+    cr0 = _iseg(pi, IS_COLREF)
+    for c in range(U):
+        if pi[ck0 + c] == 0:
+            pv[pvo + pi[cr0 + c]] = th[tho + c]
 
 
 @_jit
@@ -465,15 +478,16 @@ def _past_prefix(s, pi, pf, out, o0, o1):
 
 # --- history buffer --------------------------------------------------------------------
 @_hot_inline
-def _hermite_interval(k, s, s_ref, dt, tol, M):
-    """(j, tau): the grid interval [t_j, t_j+1] used for time s (tau may exceed 1 beyond t_k)."""
-    u = s / dt
+def _hermite_interval(k, s, s_ref, inv_dt, tol_u, M):
+    """(j, tau): the grid interval [t_j, t_j+1] used for time s (tau may exceed 1 beyond t_k);
+    inv_dt = 1/dt, tol_u = tol/dt (precomputed: divisions are slow)."""
+    u = s * inv_dt
     j = int(math.floor(u))
     frac = u - j
-    if frac > 1.0 - tol / dt:
+    if frac > 1.0 - tol_u:
         j += 1
         frac = 0.0
-    if frac < tol / dt and s_ref < s and j >= 1:
+    if frac < tol_u and s_ref < s and j >= 1:
         j -= 1  # the left interval at a grid point (left derivative)
     if j > k - 1:
         j = k - 1
@@ -485,8 +499,9 @@ def _hermite_interval(k, s, s_ref, dt, tol, M):
 
 
 @_hot_inline
-def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
-    """x(s) at out[o:o+n] and x'(s) at out[o+n:o+2n] for sub-env i whose last grid point is k.
+def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
+    """x(s) at out[o:o+n] and x'(s) at out[o+n:o+2n] for sub-env i whose last grid point is k
+    (x'(s) only if `derivative`).
 
     The initial function for s < 0; at |s| < tol the side of `s_ref` decides between the past
     (left) and x(0) (right); beyond t_k the last interval's cubic is extended."""
@@ -506,7 +521,7 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
             out[o + l] = x0 + s * d0
             out[o + n + l] = d0
         return
-    j, tau = _hermite_interval(k, s, s_ref, dt, tol, M)
+    j, tau = _hermite_interval(k, s, s_ref, pf[sc + 4], pf[sc + 5], M)
     a = j & (M - 1)
     b = (j + 1) & (M - 1)
     t2 = tau * tau
@@ -515,17 +530,16 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o):
     h10 = (t3 - 2 * t2 + tau) * dt
     h01 = -2 * t3 + 3 * t2
     h11 = (t3 - t2) * dt
-    inv = 1.0 / dt
-    d00 = (6 * t2 - 6 * tau) * inv
-    d10 = 3 * t2 - 4 * tau + 1
-    d11 = 3 * t2 - 2 * tau
     for l in range(n):
-        xa = hist[a, i, H_X, l]
-        xb = hist[b, i, H_X, l]
-        ma = hist[a, i, H_XDR, l]
-        mb = hist[b, i, H_XDL, l]
-        out[o + l] = h00 * xa + h10 * ma + h01 * xb + h11 * mb
-        out[o + n + l] = d00 * (xa - xb) + d10 * ma + d11 * mb
+        out[o + l] = (h00 * hist[a, i, H_X, l] + h10 * hist[a, i, H_XDR, l]
+                      + h01 * hist[b, i, H_X, l] + h11 * hist[b, i, H_XDL, l])
+    if derivative:
+        d00 = (6 * t2 - 6 * tau) * pf[sc + 4]
+        d10 = 3 * t2 - 4 * tau + 1
+        d11 = 3 * t2 - 2 * tau
+        for l in range(n):
+            out[o + n + l] = (d00 * (hist[a, i, H_X, l] - hist[b, i, H_X, l])
+                              + d10 * hist[a, i, H_XDR, l] + d11 * hist[b, i, H_XDL, l])
 
 
 @_jit
@@ -557,7 +571,7 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
             out[o0 + l] = x0 * s + 0.5 * d0 * s * s
             out[o1 + l] = 0.5 * x0 * s * s + d0 * s * s * s / 3.0
         return
-    j, tau = _hermite_interval(k, s, s + 1.0, dt, tol, M)
+    j, tau = _hermite_interval(k, s, s + 1.0, pf[sc + 4], pf[sc + 5], M)
     a = j & (M - 1)
     b = (j + 1) & (M - 1)
     t2 = tau * tau
@@ -597,7 +611,7 @@ def history_prefix(hist, i, k, s, pi, pf, p0, p1):
         p1[l] = tmp[n + l]
 
 
-@_hot
+@_hot_inline
 def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
     drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
@@ -620,8 +634,8 @@ def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
         ma = hist[a, i, H_XDR, l] * dt
         x1 = xs[xo + l]
         mb = dls[dlo + l] * dt
-        i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * x1 - mb / 12.0)
-        i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * x1 - mb / 20.0)
+        i0 = dt * (0.5 * xa + ma * _TWELFTH + 0.5 * x1 - mb * _TWELFTH)
+        i1 = ta * i0 + dt * dt * (0.15 * xa + ma * _THIRTIETH + 0.35 * x1 - mb * _TWENTIETH)
         hist[b, i, H_P0, l] = hist[a, i, H_P0, l] + i0
         hist[b, i, H_P1, l] = hist[a, i, H_P1, l] + i1
         hist[b, i, H_X, l] = x1
@@ -854,7 +868,7 @@ def plant_rhs(
             f[fo + j] += pf[fa0 + j] * sw
 
 
-@_hot
+@_hot_inline
 def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, pvo, sro, fo, ao,
                      jac0, wo):
     """The right-hand side at time t as an affine map of the state: f(t, xs) = F + A0 xs.
@@ -868,10 +882,6 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
-    for j in range(n):
-        work[fo + j] = 0.0
-        for l in range(n):
-            work[ao + j * n + l] = 0.0
     xd = wo
     ud = wo + 2 * n
     tdidx0 = _iseg(pi, IS_TDIDX)
@@ -881,8 +891,11 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
     eisb0 = _iseg(pi, IS_EISB)
     eidx0 = _iseg(pi, IS_EIDX)
     ec0 = _fseg(pi, FS_EC)
-    for term in range(T):
-        for j in range(n):
+    for j in range(n):
+        for l in range(n):
+            work[ao + j * n + l] = 0.0
+        acc = 0.0  # F_j, kept in a register (work is one array: stores would alias loads)
+        for term in range(T):
             r = term * n + j
             e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
             if e_lo == e_hi:
@@ -892,7 +905,7 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
             s = t - d
             now = d <= 0.0  # x(t - d) is the stage state itself
             if not now:
-                history_value_at(hist, i, k, s, work[sro + r], pi, pf, work, xd)
+                history_value_at(hist, i, k, s, work[sro + r], pi, pf, work, xd, False)
             if p > 0:
                 input_value_at(sig, so, s, work[sro + r], pi, pf, work, ud)
             for e in range(e_lo, e_hi):
@@ -901,11 +914,12 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
                 c = pf[ec0 + e]
                 val = c * work[pvo + idx] if idx >= 0 else c
                 if pi[eisb0 + e] == 1:
-                    work[fo + j] += val * work[ud + col]
+                    acc += val * work[ud + col]
                 elif now:
                     work[ao + j * n + col] += val
                 else:
-                    work[fo + j] += val * work[xd + col]
+                    acc += val * work[xd + col]
+        work[fo + j] = acc
     if _dim(pi, D_Q) > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, use_theta, work, fo,
                      jac0, False, work, wo + 2 * (n + p))
@@ -1089,10 +1103,13 @@ def work_row_size(scenario: Scenario) -> int:
 
 
 # --- reset and step ----------------------------------------------------------------------
-@_hot
+@_hot_inline
 def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, work, base, jac0):
     """Fill out[i] with the observation at grid point k and the diagnostics of the estimate
-    th[tho:tho+U] held over the last step; noise[no:no+2n] is this step's standard noise."""
+    th[tho:tho+U] held over the last step; noise[no:no+2n] is this step's standard noise.
+
+    work[base + pv offset:] must hold the true parameter values at t_k (`param_values_at`);
+    the residual then substitutes th in them."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     U = _dim(pi, D_U)
@@ -1134,8 +1151,7 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
         for l in range(n):
             out[i, o + l] = 0.0
     o += n
-    # truth now
-    param_values_at(t, pi, pf, th, tho, False, work, pvo)
+    # truth now (work[pvo:] holds the parameter values at t)
     ck0 = _iseg(pi, IS_COLKIND)
     cr0 = _iseg(pi, IS_COLREF)
     kth0 = _iseg(pi, IS_KTHETA)
@@ -1181,7 +1197,7 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
         out[i, o] = 0.0
     else:
         # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
-        param_values_at(t, pi, pf, th, tho, True, work, pvo)
+        substitute_theta(pi, th, tho, work, pvo)
         for r in range(T * n):
             work[sro + r] = t + 1.0  # right limits, as the observed x'(t)
         for l in range(n):
@@ -1252,11 +1268,14 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     return out
 
 
-@_hot
-def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work, row, out,
-              jac0):
-    """Advance sub-env i by one dt (RK4 or Euler) and write its output row.
+@_hot_inline
+def _step_phase(phase, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                row, out, jac0):
+    """One phase of sub-env i's step by dt (RK4 or Euler); the four phases in turn make the step.
 
+    0: the midpoint (F, A0 and RK4's k2, k3); 1: the end (k4, x_k+1, the left derivative);
+    2: the right derivative and the new grid point stored; 3: the output row. `_step_range`
+    runs each phase over all its sub-envs before the next, so each loop's code stays small.
     theta, sigs, noise and work are the flattened batch arrays: sub-env i's rows start at
     i*U, i*sw, i*block*2n and i*row."""
     n = _dim(pi, D_N)
@@ -1267,70 +1286,69 @@ def _step_one(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, wor
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
     pvo0, sro0, sro20, k10, xso0, x10, dxl0, dxr0, _, _, rhso0 = _row_layout(n, p, P, T)
-    nrow = 2 * n
-    flat_theta = theta
-    flat_sigs = sigs
-    flat_noise = noise
     base = i * row  # this sub-env's work row, by offset (a view would cost refcounting)
     pvo, sro, sro2, k1, xso = pvo0 + base, sro0 + base, sro20 + base, k10 + base, xso0 + base
     x1, dxl, dxr, rhso = x10 + base, dxl0 + base, dxr0 + base, rhso0 + base
     k2, k3, k4 = k1 + n, k1 + 2 * n, k1 + 3 * n
     so = i * sw
     tho = i * U
+    # f(t, xs) = F(t) + A0(t) xs: F and A0 once at the midpoint and once at the end
+    fo, ao, wo = rhso, rhso + n, rhso + n + n * n
+    if phase == 3:
+        k = kstep[i]
+        nrow = 2 * n
+        _observe(i, k, hist, sigs, so, pi, pf, noise, i * block * nrow + (k % block) * nrow,
+                 out, theta, tho, U > 0, work, base, jac0)
+        return
     k = kstep[i]
     tn = k * dt
     b = k & (M - 1)
-    # f(t, xs) = F(t) + A0(t) xs: F and A0 once at the midpoint and once at the end
-    fo, ao, wo = rhso, rhso + n, rhso + n + n * n
-    param_values_at(tn + 0.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
-    step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
-    for l in range(n):
-        work[k1 + l] = hist[b, i, H_XDR, l]
-    if method == 0:
-        # classical RK4 on the dense history
-        plant_rhs_affine(tn + 0.5 * dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho,
-                         False, work, pvo, sro, fo, ao, jac0, wo)
+    if phase == 0:
+        param_values_at(tn + 0.5 * dt, pi, pf, theta, tho, False, work, pvo)
+        step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
         for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
-        _affine_apply(work, fo, ao, n, xso, k2)
-        for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
-        _affine_apply(work, fo, ao, n, xso, k3)
-        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
-        plant_rhs_affine(tn + dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho, False,
-                         work, pvo, sro, fo, ao, jac0, wo)
-        for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
-        _affine_apply(work, fo, ao, n, xso, k4)
-        for l in range(n):
-            work[x1 + l] = hist[b, i, H_X, l] + dt / 6.0 * (
-                work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
-            )
+            work[k1 + l] = hist[b, i, H_XDR, l]
+        if method == 0:
+            # classical RK4 on the dense history
+            plant_rhs_affine(tn + 0.5 * dt, hist, i, k, sigs, so, pi, pf, theta, tho, False,
+                             work, pvo, sro, fo, ao, jac0, wo)
+            for l in range(n):
+                work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
+            _affine_apply(work, fo, ao, n, xso, k2)
+            for l in range(n):
+                work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
+            _affine_apply(work, fo, ao, n, xso, k3)
+    elif phase == 1:
+        param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
+        plant_rhs_affine(tn + dt, hist, i, k, sigs, so, pi, pf, theta, tho, False, work, pvo,
+                         sro, fo, ao, jac0, wo)
+        if method == 0:
+            for l in range(n):
+                work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
+            _affine_apply(work, fo, ao, n, xso, k4)
+            for l in range(n):
+                work[x1 + l] = hist[b, i, H_X, l] + dt * _SIXTH * (
+                    work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
+                )
+        else:
+            for l in range(n):
+                work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
+        # derivatives at the new grid point: left (this step's sides), right (the next step's)
+        _affine_apply(work, fo, ao, n, x1, dxl)
     else:
-        for l in range(n):
-            work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
-        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
-        plant_rhs_affine(tn + dt, hist, i, k, flat_sigs, so, pi, pf, flat_theta, tho, False,
-                         work, pvo, sro, fo, ao, jac0, wo)
-    # derivatives at the new grid point: left (this step's sides), right (the next step's)
-    _affine_apply(work, fo, ao, n, x1, dxl)
-    if _needs_two_sided(tn + dt, pi, pf, work, pvo, flat_sigs, so):
-        param_values_at(tn + 1.5 * dt, pi, pf, flat_theta, tho, False, work, pvo)
-        step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
-        param_values_at(tn + dt, pi, pf, flat_theta, tho, False, work, pvo)
-        # lookups up to t_k+1 are interpolations once the point is stored
-        history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
-        plant_rhs(tn + dt, work, x1, hist, i, k + 1, flat_sigs, so, pi, pf, work, pvo,
-                  flat_theta, tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
-    else:
-        for l in range(n):
-            work[dxr + l] = work[dxl + l]
-    history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
-    kstep[i] = k + 1
-    _observe(i, k + 1, hist, flat_sigs, so, pi, pf, flat_noise,
-             i * block * nrow + ((k + 1) % block) * nrow, out, flat_theta, tho, U > 0,
-             work, base, jac0)
-
+        if _needs_two_sided(tn + dt, pi, pf, work, pvo, sigs, so):
+            param_values_at(tn + 1.5 * dt, pi, pf, theta, tho, False, work, pvo)
+            step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
+            param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
+            # lookups up to t_k+1 are interpolations once the point is stored
+            history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+            plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, so, pi, pf, work, pvo, theta,
+                      tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
+        else:
+            for l in range(n):
+                work[dxr + l] = work[dxl + l]
+        history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+        kstep[i] = k + 1
 
 
 @_hot
@@ -1416,11 +1434,32 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
     flat_theta = theta.reshape(-1)
     flat_sigs = sigs.reshape(-1)
     flat_noise = noise.reshape(-1)
-    for i in range(N):
-        if mask[i]:
-            _step_one(i, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf, flat_noise,
-                      noise.shape[1], method, work, row, out, jac0)
+    _step_range(0, N, mask, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf,
+                flat_noise, noise.shape[1], method, work, row, out, jac0)
     return out
+
+
+@_hot
+def _step_range(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                row, out, jac0):
+    """Step the sub-envs lo <= i < hi where mask is true: each `_step_phase` over all of them
+    in turn, in compiled loops (no reference counting, no call per sub-env)."""
+    for i in range(lo, hi):
+        if mask[i]:
+            _step_phase(0, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                        row, out, jac0)
+    for i in range(lo, hi):
+        if mask[i]:
+            _step_phase(1, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                        row, out, jac0)
+    for i in range(lo, hi):
+        if mask[i]:
+            _step_phase(2, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                        row, out, jac0)
+    for i in range(lo, hi):
+        if mask[i]:
+            _step_phase(3, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                        row, out, jac0)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -1436,10 +1475,11 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
     flat_theta = theta.reshape(-1)
     flat_sigs = sigs.reshape(-1)
     flat_noise = noise.reshape(-1)
-    for i in nb.prange(N):
-        if mask[i]:
-            _step_one(i, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf, flat_noise,
-                      noise.shape[1], method, work, row, out, jac0)
+    chunks = min(N, 64)  # contiguous blocks of sub-envs, more blocks than threads
+    for c in nb.prange(chunks):
+        _step_range(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
+                    flat_sigs, sigs.shape[1], pi, pf, flat_noise, noise.shape[1], method, work,
+                    row, out, jac0)
     return out
 
 
