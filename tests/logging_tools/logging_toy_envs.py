@@ -176,7 +176,8 @@ class SharedRowToyEnv(ToyDelayEnv):
         and info array a slice of one new (1, 11) row that also holds two values not logged),
         ``"copies"`` (separate arrays), ``"mixed"`` (a row, but ``x`` a separate array),
         ``"wider"`` (a (1, 14) row with every entry three places further on), ``"missing"``
-        (a row without ``info["residual"]``).
+        (a row without ``info["residual"]``), ``"reused"`` (the same row object every such
+        step, overwritten: an env with one output buffer).
     """
 
     ROW_KEYS = (("obs", "t"), ("obs", "x"), ("obs", "u"), ("info", "truth"), ("info", "residual"), ("info", "error"))
@@ -191,7 +192,12 @@ class SharedRowToyEnv(ToyDelayEnv):
         if layout == "copies":
             return observation, reward, terminated, truncated, info
         shift = 3 if layout == "wider" else 0
-        row = np.empty((1, 11 + shift))
+        if layout == "reused":
+            self._reused_row = row = getattr(self, "_reused_row", None)
+            if row is None:
+                self._reused_row = row = np.empty((1, 11))
+        else:
+            row = np.empty((1, 11 + shift))
         flat = row[0]
         flat[:] = -1.0  # the values that are not logged
         position = shift

@@ -23,8 +23,21 @@ def expected_series(record: dict) -> dict[str, np.ndarray]:
     return expected
 
 
+def copied(mapping: dict) -> dict:
+    return {key: np.array(value) if isinstance(value, np.ndarray) else value for key, value in mapping.items()}
+
+
 def log_episode(env_class, directory, **env_kwargs):
+    """One logged episode of 50 steps and what the env returned at each step (copied then: an
+    env may overwrite its arrays at the next step)."""
     env = EpisodeLogger(env_class(episode_steps=50, **env_kwargs), directory, flush_every=16)
+    original_step = env.step
+
+    def step_and_copy(action):
+        observation, reward, terminated, truncated, info = original_step(action)
+        return copied(observation), reward, terminated, truncated, copied(info)
+
+    env.step = step_and_copy
     record = run_logged_episode(env, seed=3)
     env.close()
     return env, record
@@ -55,6 +68,8 @@ def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays
         ("row", "copies"),
         ("row", "mixed", "row", "wider", "row", "missing"),
         ("row", "row", "row", "wider", "wider", "missing", "copies", "row"),
+        ("reused",),
+        ("reused", "row", "copies"),
     ],
 )
 def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(tmp_path, layouts):
