@@ -454,7 +454,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         The estimator's parameters (default: read from the estimator object, if one is given).
     flush_every : int, default 4096
         Steps buffered between two writes (K), at most :data:`MAX_FLUSH_EVERY`. Memory is K rows
-        per series (8 bytes per value plus about 100 per row), whatever the episode's length; a
+        per series (8 bytes per value plus about 100 per row; series kept in a shared row hold
+        K copies of that row, see ``_share_base_row``), whatever the episode's length; a
         process killed mid-episode loses at most the last K steps.
     overwrite : bool, default False
         Replace existing files of the same name. Otherwise an existing file is never touched: the
