@@ -26,6 +26,7 @@ end) are not series; the last step's numeric info is kept in the metadata (``end
 from __future__ import annotations
 
 import atexit
+import functools
 import itertools
 import os
 import weakref
@@ -111,18 +112,21 @@ class _SeriesBuffer:
     def __init__(self, spec: SeriesSpec, capacity: int, batch: tuple[int, ...]) -> None:
         self.spec = spec
         self.values = np.full((capacity, *batch, *spec.shape), np.nan)
-        self._rows: list[np.ndarray] | np.ndarray | None = None
 
     @property
     def scalar(self) -> bool:
         """Whether this is a scalar series of a single env (one float per row, no ``rows``)."""
         return self.values.ndim == 1
 
-    @property
+    @functools.cached_property
     def rows(self) -> list[np.ndarray] | np.ndarray | None:
-        if self._rows is None and self.values.ndim > 1:
-            self._rows = list(self.values)  # about 0.1 ms per 1000 rows: only when needed
-        return self._rows
+        # About 0.1 ms per 1000 rows: made when first needed, then a plain attribute.
+        return None if self.scalar else list(self.values)
+
+    @property
+    def made_rows(self) -> list[np.ndarray] | np.ndarray | None:
+        """``rows`` if it has been made (or set by :meth:`use_storage`), else None."""
+        return self.__dict__.get("rows")
 
     def use_storage(self, values: np.ndarray) -> None:
         """Keep the rows in ``values`` (a view of shape (capacity, *spec.shape)) from now on.
@@ -131,7 +135,7 @@ class _SeriesBuffer:
         path, so ``rows`` is ``values`` itself (no views made).
         """
         self.values = values
-        self._rows = values
+        self.__dict__["rows"] = values
 
 
 #: The shared-row fast path copies the whole base array every step: it is used only when the
@@ -427,7 +431,7 @@ def _copy_step(targets, row: int, source: Any, whole: bool) -> None:
             value = source
         else:
             value = source.get(key, _NAN) if isinstance(source, Mapping) else source[key]
-        rows = buffer._rows
+        rows = buffer.made_rows
         if rows is not None:
             rows[row][...] = value
         else:
