@@ -612,7 +612,7 @@ def history_prefix(hist, i, k, s, pi, pf, p0, p1):
 
 
 @_hot_inline
-def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
+def _history_push_inline(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
     drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
     n = _dim(pi, D_N)
@@ -641,6 +641,13 @@ def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
         hist[b, i, H_X, l] = x1
         hist[b, i, H_XDL, l] = dls[dlo + l]
         hist[b, i, H_XDR, l] = drs[dro + l]
+
+
+@_hot
+def history_push_at(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
+    """`_history_push_inline` as a call: callers with reference counting (NRT) pay none for it,
+    where an inlined body would count references to its array arguments."""
+    _history_push_inline(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf)
 
 
 @_hot
@@ -1341,13 +1348,13 @@ def _step_phase(phase, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, me
             step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
             param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
             # lookups up to t_k+1 are interpolations once the point is stored
-            history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+            _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
             plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, so, pi, pf, work, pvo, theta,
                       tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
         else:
             for l in range(n):
                 work[dxr + l] = work[dxl + l]
-        history_push_at(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
         kstep[i] = k + 1
 
 
