@@ -560,7 +560,7 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
     n = _dim(pi, D_N)
     M = _dim(pi, D_M)
     sc = _fseg(pi, FS_SCAL)
-    dt, tol = pf[sc], pf[sc + 1]
+    dt = pf[sc]
     if s < 0.0:
         _past_prefix(s, pi, pf, out, o0, o1)
         return
