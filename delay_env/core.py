@@ -658,9 +658,9 @@ def history_push(hist, i, k, x, dxl, dxr, pi, pf):
 
 # --- input u(t) ------------------------------------------------------------------------
 @_hot_inline
-def input_value_at(sig, so, s, s_ref, pi, pf, out, o):
-    """u(s) at out[o:o+p] and u'(s) at out[o+p:o+2p] from the packed input sig[so:]; at a
-    jump closer than tol, the side of s_ref."""
+def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
+    """u(s) at out[o:o+p] and u'(s) at out[o+p:o+2p] (only if `derivative`) from the packed
+    input sig[so:]; at a jump closer than tol, the side of s_ref."""
     p = _dim(pi, D_P)
     KS = _dim(pi, D_KS)
     KJ = _dim(pi, D_KJ)
@@ -685,7 +685,8 @@ def input_value_at(sig, so, s, s_ref, pi, pf, out, o):
                 w = sig[om0 + m * KS + c]
                 arg = w * s + sig[ph0 + m * KS + c]
                 u += a * math.sin(arg)
-                du += a * w * math.cos(arg)
+                if derivative:
+                    du += a * w * math.cos(arg)
         level = 0.0
         for c in range(KJ):
             tj = sig[jt0 + m * KJ + c]
@@ -694,7 +695,8 @@ def input_value_at(sig, so, s, s_ref, pi, pf, out, o):
             else:
                 break
         out[o + m] = u + level
-        out[o + p + m] = du
+        if derivative:
+            out[o + p + m] = du
 
 
 @_jit
@@ -823,8 +825,9 @@ def plant_rhs(
     eidx0 = _iseg(pi, IS_EIDX)
     ec0 = _fseg(pi, FS_EC)
     p2c0 = _iseg(pi, IS_P2COL)
-    for term in range(T):
-        for j in range(n):
+    for j in range(n):
+        acc = f[fo + j]  # kept in a register: f, pv and work may be one array
+        for term in range(T):
             r = term * n + j
             e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
             if e_lo == e_hi:
@@ -832,17 +835,18 @@ def plant_rhs(
             didx = pi[tdidx0 + r]
             d = pv[pvo + didx] if didx >= 0 else pf[tdval0 + r]
             s = t - d
+            need_dy = want_jac and didx >= 0  # x'(t - d), u'(t - d) only for d f / d h
             if d <= 0.0 and didx < 0:
                 for l in range(n):
                     work[xd + l] = xs[xo + l]
                     work[xd + n + l] = 0.0
             else:
-                history_value_at(hist, i, k, s, srefs[sro + r], pi, pf, work, xd)
+                history_value_at(hist, i, k, s, srefs[sro + r], pi, pf, work, xd, need_dy)
                 if d <= 0.0:
                     for l in range(n):
                         work[xd + l] = xs[xo + l]
             if p > 0:
-                input_value_at(sig, so, s, srefs[sro + r], pi, pf, work, ud)
+                input_value_at(sig, so, s, srefs[sro + r], pi, pf, work, ud, need_dy)
             g = 0.0
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
@@ -850,20 +854,24 @@ def plant_rhs(
                 c = pf[ec0 + e]
                 val = c * pv[pvo + idx] if idx >= 0 else c
                 if pi[eisb0 + e] == 1:
-                    y, dy = work[ud + col], work[ud + p + col]
+                    y = work[ud + col]
+                    if need_dy:
+                        g += val * work[ud + p + col]
                 else:
-                    y, dy = work[xd + col], work[xd + n + col]
-                f[fo + j] += val * y
-                g += val * dy
+                    y = work[xd + col]
+                    if need_dy:
+                        g += val * work[xd + n + col]
+                acc += val * y
                 if want_jac and idx >= 0:
                     colp = pi[p2c0 + idx]
                     if colp >= 0:
                         jac[j, colp] += c * y
-            if want_jac and didx >= 0:
+            if need_dy:
                 cold = pi[p2c0 + didx]
                 if cold >= 0:
                     # (35): d f / d h = -g, g = A x'(t - h) + B u'(t - h)
                     jac[j, cold] -= g
+        f[fo + j] = acc
     if Q > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
                      want_jac, work, wo + 2 * (n + p))
@@ -914,7 +922,7 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
             if not now:
                 history_value_at(hist, i, k, s, work[sro + r], pi, pf, work, xd, False)
             if p > 0:
-                input_value_at(sig, so, s, work[sro + r], pi, pf, work, ud)
+                input_value_at(sig, so, s, work[sro + r], pi, pf, work, ud, False)
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
                 idx = pi[eidx0 + e]
