@@ -1284,15 +1284,9 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
 
 
 @_hot_inline
-def _step_phase(phase, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                row, out, jac0):
-    """One phase of sub-env i's step by dt (RK4 or Euler); the four phases in turn make the step.
-
-    0: the midpoint (F, A0 and RK4's k2, k3); 1: the end (k4, x_k+1, the left derivative);
-    2: the right derivative and the new grid point stored; 3: the output row. `_step_range`
-    runs each phase over all its sub-envs before the next, so each loop's code stays small.
-    theta, sigs, noise and work are the flattened batch arrays: sub-env i's rows start at
-    i*U, i*sw, i*block*2n and i*row."""
+def _step_offsets(i, kstep, sw, pi, pf, row):
+    """Sizes, times and the offsets of sub-env i's slots in the flattened batch arrays (its
+    rows start at i*U in theta, i*sw in sigs and i*row in work)."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     U = _dim(pi, D_U)
@@ -1302,68 +1296,94 @@ def _step_phase(phase, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, me
     dt = pf[_fseg(pi, FS_SCAL)]
     pvo0, sro0, sro20, k10, xso0, x10, dxl0, dxr0, _, _, rhso0 = _row_layout(n, p, P, T)
     base = i * row  # this sub-env's work row, by offset (a view would cost refcounting)
-    pvo, sro, sro2, k1, xso = pvo0 + base, sro0 + base, sro20 + base, k10 + base, xso0 + base
-    x1, dxl, dxr, rhso = x10 + base, dxl0 + base, dxr0 + base, rhso0 + base
-    k2, k3, k4 = k1 + n, k1 + 2 * n, k1 + 3 * n
-    so = i * sw
-    tho = i * U
-    # f(t, xs) = F(t) + A0(t) xs: F and A0 once at the midpoint and once at the end
-    fo, ao, wo = rhso, rhso + n, rhso + n + n * n
-    if phase == 3:
-        k = kstep[i]
-        nrow = 2 * n
-        _observe(i, k, hist, sigs, so, pi, pf, noise, i * block * nrow + (k % block) * nrow,
-                 out, theta, tho, U > 0, work, base, jac0)
-        return
+    k1 = k10 + base
+    rhso = rhso0 + base
     k = kstep[i]
-    tn = k * dt
-    b = k & (M - 1)
-    if phase == 0:
-        param_values_at(tn + 0.5 * dt, pi, pf, theta, tho, False, work, pvo)
-        step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
+    # f(t, xs) = F(t) + A0(t) xs: F at rhso, A0 after it, then the scratch
+    return (n, U, M, dt, k, k * dt, k & (M - 1), base, i * sw, i * U, pvo0 + base, sro0 + base,
+            sro20 + base, k1, k1 + n, k1 + 2 * n, k1 + 3 * n, xso0 + base, x10 + base,
+            dxl0 + base, dxr0 + base, rhso, rhso, rhso + n, rhso + n + n * n)
+
+
+@_hot_inline
+def _step_midpoint(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                   row, out, jac0):
+    """Phase 1 of sub-env i's step (`_step_range`): parameters and delayed times at the
+    midpoint, F and A0 there, RK4's k2 and k3."""
+    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
+     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
+    param_values_at(tn + 0.5 * dt, pi, pf, theta, tho, False, work, pvo)
+    step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
+    for l in range(n):
+        work[k1 + l] = hist[b, i, H_XDR, l]
+    if method == 0:
+        # classical RK4 on the dense history
+        plant_rhs_affine(tn + 0.5 * dt, hist, i, k, sigs, so, pi, pf, theta, tho, False,
+                         work, pvo, sro, fo, ao, jac0, wo)
         for l in range(n):
-            work[k1 + l] = hist[b, i, H_XDR, l]
-        if method == 0:
-            # classical RK4 on the dense history
-            plant_rhs_affine(tn + 0.5 * dt, hist, i, k, sigs, so, pi, pf, theta, tho, False,
-                             work, pvo, sro, fo, ao, jac0, wo)
-            for l in range(n):
-                work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
-            _affine_apply(work, fo, ao, n, xso, k2)
-            for l in range(n):
-                work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
-            _affine_apply(work, fo, ao, n, xso, k3)
-    elif phase == 1:
-        param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
-        plant_rhs_affine(tn + dt, hist, i, k, sigs, so, pi, pf, theta, tho, False, work, pvo,
-                         sro, fo, ao, jac0, wo)
-        if method == 0:
-            for l in range(n):
-                work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
-            _affine_apply(work, fo, ao, n, xso, k4)
-            for l in range(n):
-                work[x1 + l] = hist[b, i, H_X, l] + dt * _SIXTH * (
-                    work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
-                )
-        else:
-            for l in range(n):
-                work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
-        # derivatives at the new grid point: left (this step's sides), right (the next step's)
-        _affine_apply(work, fo, ao, n, x1, dxl)
+            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
+        _affine_apply(work, fo, ao, n, xso, k2)
+        for l in range(n):
+            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
+        _affine_apply(work, fo, ao, n, xso, k3)
+
+
+@_hot_inline
+def _step_end(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+              row, out, jac0):
+    """Phase 2: F and A0 at the end of the step, k4, x_k+1 and its left derivative."""
+    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
+     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
+    param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
+    plant_rhs_affine(tn + dt, hist, i, k, sigs, so, pi, pf, theta, tho, False, work, pvo,
+                     sro, fo, ao, jac0, wo)
+    if method == 0:
+        for l in range(n):
+            work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
+        _affine_apply(work, fo, ao, n, xso, k4)
+        for l in range(n):
+            work[x1 + l] = hist[b, i, H_X, l] + dt * _SIXTH * (
+                work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
+            )
     else:
-        if _needs_two_sided(tn + dt, pi, pf, work, pvo, sigs, so):
-            param_values_at(tn + 1.5 * dt, pi, pf, theta, tho, False, work, pvo)
-            step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
-            param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
-            # lookups up to t_k+1 are interpolations once the point is stored
-            _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
-            plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, so, pi, pf, work, pvo, theta,
-                      tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
-        else:
-            for l in range(n):
-                work[dxr + l] = work[dxl + l]
-        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
-        kstep[i] = k + 1
+        for l in range(n):
+            work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
+    # derivatives at the new grid point: left (this step's sides), right (the next step's)
+    _affine_apply(work, fo, ao, n, x1, dxl)
+
+
+@_hot_inline
+def _step_store(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                row, out, jac0):
+    """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
+    new grid point stored."""
+    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
+     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
+    if _needs_two_sided(tn + dt, pi, pf, work, pvo, sigs, so):
+        param_values_at(tn + 1.5 * dt, pi, pf, theta, tho, False, work, pvo)
+        step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
+        param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
+        # lookups up to t_k+1 are interpolations once the point is stored
+        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+        plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, so, pi, pf, work, pvo, theta,
+                  tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
+    else:
+        for l in range(n):
+            work[dxr + l] = work[dxl + l]
+    _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+    kstep[i] = k + 1
+
+
+@_hot_inline
+def _step_observe(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                  row, out, jac0):
+    """Phase 4: sub-env i's output row at its new grid point."""
+    n = _dim(pi, D_N)
+    U = _dim(pi, D_U)
+    k = kstep[i]
+    nrow = 2 * n
+    _observe(i, k, hist, sigs, i * sw, pi, pf, noise, i * block * nrow + (k % block) * nrow, out,
+             theta, i * U, U > 0, work, i * row, jac0)
 
 
 @_hot
@@ -1457,23 +1477,24 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
 @_hot
 def _step_range(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
                 row, out, jac0):
-    """Step the sub-envs lo <= i < hi where mask is true: each `_step_phase` over all of them
-    in turn, in compiled loops (no reference counting, no call per sub-env)."""
+    """Step the sub-envs lo <= i < hi where mask is true by dt (RK4, or Euler for method 1):
+    each phase over all of them in turn, one compiled loop per phase so that each loop's code
+    stays small (no reference counting, no call per sub-env)."""
     for i in range(lo, hi):
         if mask[i]:
-            _step_phase(0, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+            _step_midpoint(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
                         row, out, jac0)
     for i in range(lo, hi):
         if mask[i]:
-            _step_phase(1, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+            _step_end(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
                         row, out, jac0)
     for i in range(lo, hi):
         if mask[i]:
-            _step_phase(2, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+            _step_store(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
                         row, out, jac0)
     for i in range(lo, hi):
         if mask[i]:
-            _step_phase(3, i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+            _step_observe(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
                         row, out, jac0)
 
 
