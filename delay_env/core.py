@@ -786,6 +786,26 @@ def input_prefix(sig, s, pi, pf, p0, p1):
 
 
 # --- the right-hand side ---------------------------------------------------------------
+@_hot_inline
+def term_segments(pi):
+    """Offsets of the discrete terms' segments in `pi` and `pf`: (delay param index, numeric
+    delay, entry offsets, entry column, entry is B, entry param index, entry coefficient)."""
+    return (_iseg(pi, IS_TDIDX), _fseg(pi, FS_TDVAL), _iseg(pi, IS_EOFF), _iseg(pi, IS_ECOL),
+            _iseg(pi, IS_EISB), _iseg(pi, IS_EIDX), _fseg(pi, FS_EC))
+
+
+@_hot_inline
+def add_forcing(t, pi, pf, f, fo):
+    """f[fo:fo+n] += W(t), the known forcing (Remark 1), when the scenario has one."""
+    if _dim(pi, D_FORC) == 1:
+        n = _dim(pi, D_N)
+        fa0 = _fseg(pi, FS_FAMP)
+        fw0 = _fseg(pi, FS_FW)
+        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
+        for j in range(n):
+            f[fo + j] += pf[fa0 + j] * sw
+
+
 @_hot
 def rhs_scratch(n, p, K):
     """Floats of scratch `plant_rhs` needs after its offset (K: largest kernel breakpoints)."""
@@ -817,13 +837,7 @@ def plant_rhs(
                 jac[j, c] = 0.0
     xd = wo  # x(t - d) at work[xd:xd+n], x'(t - d) at work[xd+n:xd+2n]
     ud = wo + 2 * n  # u(t - d), u'(t - d)
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    tdval0 = _fseg(pi, FS_TDVAL)
-    eoff0 = _iseg(pi, IS_EOFF)
-    ecol0 = _iseg(pi, IS_ECOL)
-    eisb0 = _iseg(pi, IS_EISB)
-    eidx0 = _iseg(pi, IS_EIDX)
-    ec0 = _fseg(pi, FS_EC)
+    tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     p2c0 = _iseg(pi, IS_P2COL)
     for j in range(n):
         acc = f[fo + j]  # kept in a register: f, pv and work may be one array
@@ -875,18 +889,16 @@ def plant_rhs(
     if Q > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
                      want_jac, work, wo + 2 * (n + p))
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
-        fw0 = _fseg(pi, FS_FW)
-        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
-        for j in range(n):
-            f[fo + j] += pf[fa0 + j] * sw
+    add_forcing(t, pi, pf, f, fo)
 
 
 @_hot_inline
 def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, pvo, sro, fo, ao,
                      jac0, wo):
     """The right-hand side at time t as an affine map of the state: f(t, xs) = F + A0 xs.
+
+    f is the model of the module docstring ((17), (22), (44), the kernels (18)/(21), W(t));
+    it is linear in the state, so with the delayed values fixed by t it is affine in xs.
 
     F = work[fo:fo+n] collects what depends on t only (delayed values, the input, the kernels,
     the forcing); A0 = work[ao:ao+n*n] (row-major) the entries of the terms whose delay is zero
@@ -899,13 +911,7 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
     T = _dim(pi, D_T)
     xd = wo
     ud = wo + 2 * n
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    tdval0 = _fseg(pi, FS_TDVAL)
-    eoff0 = _iseg(pi, IS_EOFF)
-    ecol0 = _iseg(pi, IS_ECOL)
-    eisb0 = _iseg(pi, IS_EISB)
-    eidx0 = _iseg(pi, IS_EIDX)
-    ec0 = _fseg(pi, FS_EC)
+    tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     for j in range(n):
         for l in range(n):
             work[ao + j * n + l] = 0.0
@@ -938,12 +944,7 @@ def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, p
     if _dim(pi, D_Q) > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, use_theta, work, fo,
                      jac0, False, work, wo + 2 * (n + p))
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
-        fw0 = _fseg(pi, FS_FW)
-        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
-        for j in range(n):
-            work[fo + j] += pf[fa0 + j] * sw
+    add_forcing(t, pi, pf, work, fo)
 
 
 @_hot_inline
@@ -1426,11 +1427,13 @@ def _validate(mask, theta, pi, pf, out):
 
 @_jit
 def batch_outcome(out, stepping, kstep, n_steps):
-    """What a vector step returns besides the rows, in one pass over the batch output `out`.
+    """What a vector step returns besides the rows, in one pass over the batch output.
 
-    Returns (rewards, terminations, truncations, done, first_bad, any_terminated, any_done):
-    rewards are 0 where a sub-env did not step; done = terminated or truncated (reset next
-    step); first_bad the first sub-env whose action was refused (-1 if none)."""
+    out (N, width) are the rows of `step_envs`, stepping (N,) bool the sub-envs that stepped,
+    kstep (N,) their grid points, n_steps the episode's length. Returns (rewards (N,),
+    terminations (N,) bool, truncations (N,) bool, done (N,) bool, first_bad, any_terminated,
+    any_done): rewards are 0 where a sub-env did not step; done = terminated or truncated
+    (reset next step); first_bad the first sub-env whose action was refused (-1 if none)."""
     N = out.shape[0]
     w = out.shape[1]
     rewards = np.zeros(N)

@@ -17,16 +17,9 @@ from delay_env.core import (
     D_P,
     D_T,
     D_U,
-    FS_EC,
     FS_FAMP,
     FS_FW,
-    FS_TDVAL,
-    IS_EIDX,
-    IS_EISB,
-    IS_ECOL,
-    IS_EOFF,
     IS_P2COL,
-    IS_TDIDX,
     _dim,
     _fseg,
     _iseg,
@@ -37,6 +30,7 @@ from delay_env.core import (
     history_push_at,
     param_values_at,
     residual_and_jacobian_at,
+    term_segments,
 )
 
 _jit = nb.njit(cache=True, nogil=True)
@@ -62,13 +56,7 @@ def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, ja
     U = _dim(pi, D_U)
     param_values_at(t, pi, pf, th, tho, True, pv, 0)
     M = _dim(pi, core.D_M)
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    tdval0 = _fseg(pi, FS_TDVAL)
-    eoff0 = _iseg(pi, IS_EOFF)
-    ecol0 = _iseg(pi, IS_ECOL)
-    eisb0 = _iseg(pi, IS_EISB)
-    eidx0 = _iseg(pi, IS_EIDX)
-    ec0 = _fseg(pi, FS_EC)
+    tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     p2c0 = _iseg(pi, IS_P2COL)
     w = n + p
     ps0 = wo  # P0 at t - d (x then u) at work[ps0:], P1 at work[ps1:]
