@@ -59,7 +59,7 @@ IS_COLREF = 17  # (U,) param index or kernel index
 NIS = 18
 
 # --- float segments ----------------------------------------------------------------------
-FS_SCAL = 0  # dt, tol, noise_std, divergence_bound, 1/dt, tol/dt
+FS_SCAL = 0  # dt, tol, noise_std, divergence_bound, 1/dt, tol/dt, dt/U
 FS_PCOEF = 1  # (P*4,) constant: value; sine: mean, amplitude, omega, phase
 FS_PTAB_T = 2
 FS_PTAB_V = 3
@@ -78,7 +78,8 @@ FS_X0 = 15
 FS_UPAST = 16
 FS_LOW = 17  # (U,)
 FS_HIGH = 18  # (U,)
-NFS = 19
+FS_INV_RANGE = 19  # (U,) 1 / (high - low)
+NFS = 20
 
 # dims slots
 D_N, D_P, D_T, D_Q, D_P_, D_U, D_M, D_KS, D_KJ, D_FORC, D_UPAST, D_NPAST, D_E, D_KE, D_STEPS = range(15)
@@ -268,6 +269,7 @@ def pack_plant(
     ints.set(IS_COLREF, colref)
     floats.set(FS_LOW, low)
     floats.set(FS_HIGH, high)
+    floats.set(FS_INV_RANGE, [1.0 / (b - a) for a, b in zip(low, high)])
 
     # forcing, initial function, input past
     if scenario.forcing is not None:
@@ -286,7 +288,9 @@ def pack_plant(
 
     dt = scenario.dt
     tol = 1e-7 * dt
-    floats.set(FS_SCAL, [dt, tol, scenario.measurement.noise_std, divergence_bound, 1.0 / dt, tol / dt])
+    U = scenario.action_size
+    floats.set(FS_SCAL, [dt, tol, scenario.measurement.noise_std, divergence_bound, 1.0 / dt, tol / dt,
+                         dt / U if U else 0.0])
     dims = [
         n, p, T, Q, len(params), len(colkind), ring_size(history or history_length(scenario)), sines, jumps,
         int(scenario.forcing is not None), int(upast is not None),
@@ -893,63 +897,8 @@ def plant_rhs(
 
 
 @_hot_inline
-def plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, use_theta, work, pvo, sro, fo, ao,
-                     jac0, wo):
-    """The right-hand side at time t as an affine map of the state: f(t, xs) = F + A0 xs.
-
-    f is the model of the module docstring ((17), (22), (44), the kernels (18)/(21), W(t));
-    it is linear in the state, so with the delayed values fixed by t it is affine in xs.
-
-    F = work[fo:fo+n] collects what depends on t only (delayed values, the input, the kernels,
-    the forcing); A0 = work[ao:ao+n*n] (row-major) the entries of the terms whose delay is zero
-    or less. An RK4 step evaluates this twice (midpoint, end) instead of `plant_rhs` four
-    times; `plant_rhs` is the same sum. pv at work[pvo:] (`param_values_at`), th[tho:] the
-    unknown kernel weights when use_theta, srefs at work[sro:], scratch from work[wo:]
-    (`rhs_scratch` floats)."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    T = _dim(pi, D_T)
-    xd = wo
-    ud = wo + 2 * n
-    tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
-    for j in range(n):
-        for l in range(n):
-            work[ao + j * n + l] = 0.0
-        acc = 0.0  # F_j, kept in a register (work is one array: stores would alias loads)
-        for term in range(T):
-            r = term * n + j
-            e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
-            if e_lo == e_hi:
-                continue
-            didx = pi[tdidx0 + r]
-            d = work[pvo + didx] if didx >= 0 else pf[tdval0 + r]
-            s = t - d
-            now = d <= 0.0  # x(t - d) is the stage state itself
-            if not now:
-                history_value_at(hist, i, k, s, work[sro + r], pi, pf, work, xd, False)
-            if p > 0:
-                input_value_at(sig, so, s, work[sro + r], pi, pf, work, ud, False)
-            for e in range(e_lo, e_hi):
-                col = pi[ecol0 + e]
-                idx = pi[eidx0 + e]
-                c = pf[ec0 + e]
-                val = c * work[pvo + idx] if idx >= 0 else c
-                if pi[eisb0 + e] == 1:
-                    acc += val * work[ud + col]
-                elif now:
-                    work[ao + j * n + col] += val
-                else:
-                    acc += val * work[xd + col]
-        work[fo + j] = acc
-    if _dim(pi, D_Q) > 0:
-        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, use_theta, work, fo,
-                     jac0, False, work, wo + 2 * (n + p))
-    add_forcing(t, pi, pf, work, fo)
-
-
-@_hot_inline
 def _affine_apply(work, fo, ao, n, xo, out):
-    """work[out:out+n] = F + A0 work[xo:xo+n] (see `plant_rhs_affine`)."""
+    """work[out:out+n] = F + A0 work[xo:xo+n] (F at work[fo:], A0 row-major at work[ao:])."""
     for j in range(n):
         acc = work[fo + j]
         for l in range(n):
@@ -1090,7 +1039,7 @@ def work_size(scenario: Scenario) -> int:
         if u.kind == "kernel":
             longest = max(longest, u.grid)
     n = scenario.states
-    # + F and A0 of `plant_rhs_affine` ahead of the scratch
+    # + F and A0 of the affine right-hand side (`_shared_lookups`) ahead of the scratch
     return int(rhs_scratch(n, scenario.inputs, longest)) + n + n * n + 8
 
 
@@ -1120,12 +1069,15 @@ def work_row_size(scenario: Scenario) -> int:
 
 # --- reset and step ----------------------------------------------------------------------
 @_hot_inline
-def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, work, base, jac0):
+def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, work, base, jac0,
+             pv, pvs, GI, go, gio):
     """Fill out[i] with the observation at grid point k and the diagnostics of the estimate
     th[tho:tho+U] held over the last step; noise[no:no+2n] is this step's standard noise.
 
-    work[base + pv offset:] must hold the true parameter values at t_k (`param_values_at`);
-    the residual then substitutes th in them."""
+    pv[pvs:pvs+P] are the true parameter values at t_k (`param_values_at`), copied into the
+    row's pv slot; the residual then substitutes th in them. pv is also the G of the shared
+    lookups at t_k (slot go, gio of `_shared_lookups`, s_ref = t + 1) that the residual uses
+    when has_action."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     U = _dim(pi, D_U)
@@ -1138,6 +1090,8 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     fo += base
     uo += base
     rhso += base
+    for c in range(P):
+        work[pvo + c] = pv[pvs + c]
     sc = _fseg(pi, FS_SCAL)
     dt = pf[sc]
     noise_std = pf[sc + 2]
@@ -1177,8 +1131,6 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     kwoff0 = _iseg(pi, IS_KWOFF)
     kxi0 = _fseg(pi, FS_KW_XI)
     kv0 = _fseg(pi, FS_KW_V)
-    low0 = _fseg(pi, FS_LOW)
-    high0 = _fseg(pi, FS_HIGH)
     truth0 = o
     for c in range(U):
         if pi[ck0 + c] == 0:
@@ -1214,22 +1166,21 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     else:
         # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
         substitute_theta(pi, th, tho, work, pvo)
-        for r in range(T * n):
-            work[sro + r] = t + 1.0  # right limits, as the observed x'(t)
         for l in range(n):
             work[xso + l] = hist[b, i, H_X, l]
-        plant_rhs_affine(t, hist, i, k, sig, so, pi, pf, th, tho, True, work, pvo, sro, rhso,
-                         rhso + n, jac0, rhso + n + n * n)
+        _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
+                          rhso + n + n * n, pv, go, GI, gio, jac0)
         _affine_apply(work, rhso, rhso + n, n, xso, fo)
         for l in range(n):
             out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
+        inv_range0 = _fseg(pi, FS_INV_RANGE)
         total = 0.0
         for c in range(U):
             e = abs(th[tho + c] - out[i, truth0 + c])
             out[i, err0 + c] = e
-            total += e / (pf[high0 + c] - pf[low0 + c])
+            total += e * pf[inv_range0 + c]
         # reward: minus the normalised absolute error, integrated: the return is -IAE
-        out[i, o] = -dt * total / U if U > 0 else 0.0
+        out[i, o] = -pf[sc + 6] * total  # dt / U (0 without unknowns)
     diverged = 0.0
     bound = pf[sc + 3]
     for l in range(n):
@@ -1280,111 +1231,458 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
         history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
         _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, theta, 0,
-                 False, work, 0, jac0)
+                 False, work, 0, jac0, work, pvo, kstep, 0, 0)
     return out
 
 
+# --- a batch step: what sub-envs at the same grid point share is computed once ----------
+# A sub-env's step depends on the scenario's structure, the time and its own history; the
+# parameter values, delayed times, Hermite intervals and weights, entry values and A0 depend
+# on the grid point k alone (the plant runs on the truths). `_step_batch` groups the sub-envs
+# by k (all of them, in lockstep), computes those once per group (`_shared_lookups`) and then
+# runs a short loop per sub-env (`_env_rhs`). Every sub-env does the same arithmetic, in the
+# same order, whatever its group: a sub-env of a batch equals a single env step for step.
+
+# how x(t - d) is found for a (term, row) of `_shared_lookups`
+_L_NONE, _L_NOW, _L_PAST, _L_K0, _L_HERMITE, _L_OWN = range(6)
+
+#: groups of distinct grid points per batch step; further sub-envs are stepped one by one
+MAX_GROUPS = 4
+
+
 @_hot_inline
-def _step_offsets(i, kstep, sw, pi, pf, row):
-    """Sizes, times and the offsets of sub-env i's slots in the flattened batch arrays (its
-    rows start at i*U in theta, i*sw in sigs and i*row in work)."""
+def _slot_offsets(n, Tn, E, go, gio):
+    """Offsets of one evaluation time's shared lookups in G (float) and GI (int): delayed
+    times s, clamped s (k = 0), Hermite weights (4 per r), past values (2n per r), entry
+    values, A0 (n*n), the forcing factor; mode, interval ends a, b, has-input flag per r."""
+    s_o = go
+    sx_o = s_o + Tn
+    w_o = sx_o + Tn
+    past_o = w_o + 4 * Tn
+    val_o = past_o + 2 * n * Tn
+    a0_o = val_o + E
+    sw_o = a0_o + n * n
+    return s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, gio, gio + Tn, gio + 2 * Tn, gio + 3 * Tn
+
+
+@_hot
+def shared_sizes(pi):
+    """(floats, ints) of the shared scratch `_step_batch` needs (`_shared_layout`)."""
+    layout = _shared_layout(pi)
+    return layout[-2], layout[-1] + MAX_GROUPS
+
+
+@_hot_inline
+def _shared_layout(pi):
+    """Offsets in G and GI: (n, Tn, E, pv, the midpoint srefs, the observation's srefs
+    (t + 1), the slots (float, int) of the midpoint, the end and the observation, the size of
+    G, the groups' grid points in GI)."""
+    n = _dim(pi, D_N)
+    Tn = max(_dim(pi, D_T) * n, 1)
+    E = max(_dim(pi, D_E), 1)
+    slot = Tn * (6 + 2 * n) + E + n * n + 1
+    pvo = 0
+    sro = max(_dim(pi, D_P_), 1)
+    sro_obs = sro + Tn
+    go_mid = sro_obs + Tn
+    return (n, Tn, E, pvo, sro, sro_obs, go_mid, 0, go_mid + slot, 4 * Tn, go_mid + 2 * slot,
+            8 * Tn, go_mid + 3 * slot, 12 * Tn)
+
+
+@_hot_inline
+def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
+    """The part of the right-hand side at time t that every sub-env at grid point k shares.
+
+    The model (module docstring: (17), (22), (44), the kernels (18)/(21), W(t)) is linear in
+    the state, so with the delayed values fixed by t it is affine in the stage state xs:
+    f(t, xs) = F + A0 xs, A0 holding the entries of the terms whose delay is zero or less. An
+    RK4 step evaluates F and A0 at its midpoint and its end instead of f four times.
+
+    Written into one slot of G and GI (`_slot_offsets`): per (term, row) r the delayed time s, how
+    x(s) is found (the stage state, the initial function, k = 0's extrapolation or a Hermite
+    interval and its weights, as in `history_value_at`), the entries' values, A0 and the
+    forcing factor sin(omega t + phase). G[pvo:] holds pv at t, G[sro:] the srefs."""
+    n = _dim(pi, D_N)
+    T = _dim(pi, D_T)
+    M = _dim(pi, D_M)
+    sc = _fseg(pi, FS_SCAL)
+    dt, tol = pf[sc], pf[sc + 1]
+    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o) = _slot_offsets(
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
+    for c in range(n * n):
+        G[a0_o + c] = 0.0
+    for r in range(T * n):
+        e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
+        if e_lo == e_hi:
+            GI[mode_o + r] = _L_NONE
+            continue
+        j = r % n
+        didx = pi[tdidx0 + r]
+        d = G[pvo + didx] if didx >= 0 else pf[tdval0 + r]
+        s = t - d
+        s_ref = G[sro + r]
+        G[s_o + r] = s
+        now = d <= 0.0  # x(t - d) is the stage state itself: its entries go into A0
+        has_input = 0
+        for e in range(e_lo, e_hi):
+            idx = pi[eidx0 + e]
+            c = pf[ec0 + e]
+            val = c * G[pvo + idx] if idx >= 0 else c
+            G[val_o + e] = val
+            if pi[eisb0 + e] == 1:
+                has_input = 1
+            elif now:
+                G[a0_o + j * n + pi[ecol0 + e]] += val
+        GI[hasb_o + r] = has_input
+        if now:
+            GI[mode_o + r] = _L_NOW
+        elif s < -tol or (s <= tol and s_ref < 0.0):
+            GI[mode_o + r] = _L_PAST
+            _past_value(min(s, 0.0), pi, pf, G, past_o + 2 * n * r)
+        else:
+            sx = s if s >= 0.0 else 0.0
+            G[sx_o + r] = sx
+            if k == 0:
+                GI[mode_o + r] = _L_K0
+            else:
+                GI[mode_o + r] = _L_HERMITE
+                jj, tau = _hermite_interval(k, sx, s_ref, pf[sc + 4], pf[sc + 5], M)
+                GI[a_o + r] = jj & (M - 1)
+                GI[b_o + r] = (jj + 1) & (M - 1)
+                t2 = tau * tau
+                t3 = t2 * tau
+                G[w_o + 4 * r] = 2 * t3 - 3 * t2 + 1
+                G[w_o + 4 * r + 1] = (t3 - 2 * t2 + tau) * dt
+                G[w_o + 4 * r + 2] = -2 * t3 + 3 * t2
+                G[w_o + 4 * r + 3] = (t3 - t2) * dt
+    if _dim(pi, D_FORC) == 1:
+        fw0 = _fseg(pi, FS_FW)
+        G[sw_o] = math.sin(pf[fw0] * t + pf[fw0 + 1])
+
+
+@_hot_inline
+def _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11, G, past, sx):
+    """Component col of x(s) for sub-env i from shared lookups (`_shared_lookups`): the
+    Hermite interpolant on [t_a, t_b], the initial function (G[past:]) or k = 0's
+    extrapolation with the clamped s = G[sx] (as `history_value_at`)."""
+    if mode == _L_HERMITE:
+        return (h00 * hist[a, i, H_X, col] + h10 * hist[a, i, H_XDR, col]
+                + h01 * hist[b, i, H_X, col] + h11 * hist[b, i, H_XDL, col])
+    if mode == _L_PAST:
+        return G[past + col]
+    return hist[0, i, H_X, col] + G[sx] * hist[0, i, H_XDR, col]
+
+
+@_hot_inline
+def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo, wo, jac0):
+    """F = work[fo:fo+n] of the affine right-hand side at time t for sub-env i at grid point
+    k, from the shared lookups of that time (`_shared_lookups`): the sum of the model's terms
+    over its own history and input, in the order `plant_rhs` sums them (A0 is shared)."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
     T = _dim(pi, D_T)
+    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o) = _slot_offsets(
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    eoff0 = _iseg(pi, IS_EOFF)
+    ecol0 = _iseg(pi, IS_ECOL)
+    eisb0 = _iseg(pi, IS_EISB)
+    ud = wo + 2 * n
+    for j in range(n):
+        acc = 0.0
+        for term in range(T):
+            r = term * n + j
+            mode = GI[mode_o + r]
+            if mode == _L_NONE:
+                continue
+            if p > 0 and GI[hasb_o + r] == 1:
+                input_value_at(sig, so, G[s_o + r], G[sro + r], pi, pf, work, ud, False)
+            a = GI[a_o + r]
+            b = GI[b_o + r]
+            h00 = G[w_o + 4 * r]
+            h10 = G[w_o + 4 * r + 1]
+            h01 = G[w_o + 4 * r + 2]
+            h11 = G[w_o + 4 * r + 3]
+            for e in range(pi[eoff0 + r], pi[eoff0 + r + 1]):
+                col = pi[ecol0 + e]
+                val = G[val_o + e]
+                if pi[eisb0 + e] == 1:
+                    acc += val * work[ud + col]
+                elif mode != _L_NOW:
+                    acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
+                                                 G, past_o + 2 * n * r, sx_o + r)
+        work[fo + j] = acc
+    if _dim(pi, D_Q) > 0:
+        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, G, pvo, G, 0, False, work, fo, jac0,
+                     False, work, wo + 2 * (n + p))
+    if _dim(pi, D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
+        sw = G[sw_o]
+        for j in range(n):
+            work[fo + j] += pf[fa0 + j] * sw
+
+
+@_hot_inline
+def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao, wo, G, go,
+                      GI, gio, jac0):
+    """f(t, x, theta) = F + A0 x of the residual for sub-env i at grid point k, right limits:
+    F at work[fo:], A0 at work[ao:] (row-major), pv with theta substituted at work[pvo:].
+
+    The model's sum as in `_env_rhs`; a (term, row) whose delay is estimated looks its own
+    delayed time up (`history_value_at`), the others take the lookups shared at t with
+    s_ref = t + 1 (`_shared_lookups` slot at go, gio)."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    T = _dim(pi, D_T)
+    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _) = _slot_offsets(
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    tdidx0, _, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
+    p2c0 = _iseg(pi, IS_P2COL)
+    xd = wo
+    ud = wo + 2 * n
+    for j in range(n):
+        for l in range(n):
+            work[ao + j * n + l] = 0.0
+        acc = 0.0  # F_j, kept in a register (work is one array: stores would alias loads)
+        for term in range(T):
+            r = term * n + j
+            e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
+            if e_lo == e_hi:
+                continue
+            didx = pi[tdidx0 + r]
+            if didx >= 0 and pi[p2c0 + didx] >= 0:  # an estimated delay: this sub-env's own
+                s = t - work[pvo + didx]
+                mode = _L_NOW if work[pvo + didx] <= 0.0 else _L_OWN
+                if mode == _L_OWN:
+                    history_value_at(hist, i, k, s, t + 1.0, pi, pf, work, xd, False)
+            else:
+                s = G[s_o + r]
+                mode = GI[mode_o + r]
+            if p > 0:
+                input_value_at(sig, so, s, t + 1.0, pi, pf, work, ud, False)
+            a = GI[a_o + r]
+            b = GI[b_o + r]
+            h00 = G[w_o + 4 * r]
+            h10 = G[w_o + 4 * r + 1]
+            h01 = G[w_o + 4 * r + 2]
+            h11 = G[w_o + 4 * r + 3]
+            for e in range(e_lo, e_hi):
+                col = pi[ecol0 + e]
+                idx = pi[eidx0 + e]
+                c = pf[ec0 + e]
+                val = c * work[pvo + idx] if idx >= 0 else c
+                if pi[eisb0 + e] == 1:
+                    acc += val * work[ud + col]
+                elif mode == _L_NOW:
+                    work[ao + j * n + col] += val
+                elif mode == _L_OWN:
+                    acc += val * work[xd + col]
+                else:
+                    acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
+                                                 G, past_o + 2 * n * r, sx_o + r)
+        work[fo + j] = acc
+    if _dim(pi, D_Q) > 0:
+        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True, work, fo, jac0,
+                     False, work, wo + 2 * (n + p))
+    if _dim(pi, D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
+        sw = G[sw_o]
+        for j in range(n):
+            work[fo + j] += pf[fa0 + j] * sw
+
+
+@_hot_inline
+def _shared_apply(work, fo, G, ao, n, xo, out):
+    """work[out:out+n] = F + A0 work[xo:xo+n], F = work[fo:], A0 = G[ao:] (shared)."""
+    for j in range(n):
+        acc = work[fo + j]
+        for l in range(n):
+            acc += G[ao + j * n + l] * work[xo + l]
+        work[out + j] = acc
+
+
+@_hot_inline
+def _group_offsets(pi, pf, k):
+    """What the phases of `_step_group` share: sizes, offsets in G, GI and a work row, the
+    step's start time and ring slot."""
+    (n, Tn, E, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs, _,
+     _) = _shared_layout(pi)
+    p = _dim(pi, D_P)
     P = _dim(pi, D_P_)
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
-    pvo0, sro0, sro20, k10, xso0, x10, dxl0, dxr0, _, _, rhso0 = _row_layout(n, p, P, T)
-    base = i * row  # this sub-env's work row, by offset (a view would cost refcounting)
-    k1 = k10 + base
-    rhso = rhso0 + base
-    k = kstep[i]
-    # f(t, xs) = F(t) + A0(t) xs: F at rhso, A0 after it, then the scratch
-    return (n, U, M, dt, k, k * dt, k & (M - 1), base, i * sw, i * U, pvo0 + base, sro0 + base,
-            sro20 + base, k1, k1 + n, k1 + 2 * n, k1 + 3 * n, xso0 + base, x10 + base,
-            dxl0 + base, dxr0 + base, rhso, rhso, rhso + n, rhso + n + n * n)
+    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
+    return (n, p, dt, k * dt, k & (M - 1), pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end,
+            go_obs, gio_obs, _slot_offsets(n, Tn, E, go_mid, gio_mid)[5],
+            _slot_offsets(n, Tn, E, go_end, gio_end)[5], pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr,
+            rhsr, rhsr + n + n * n)
 
 
-@_hot_inline
-def _step_midpoint(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                   row, out, jac0):
-    """Phase 1 of sub-env i's step (`_step_range`): parameters and delayed times at the
-    midpoint, F and A0 there, RK4's k2 and k3."""
-    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
-     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
-    param_values_at(tn + 0.5 * dt, pi, pf, theta, tho, False, work, pvo)
-    step_s_refs(tn + 0.5 * dt, pi, pf, work, pvo, work, sro)
-    for l in range(n):
-        work[k1 + l] = hist[b, i, H_XDR, l]
+@_hot
+def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0,
+                    G, GI):
+    """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
+    midpoint, the lookups there, RK4's k1, k2 and k3."""
+    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+    param_values_at(tn + 0.5 * dt, pi, pf, theta, 0, False, G, pvo)
+    step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
     if method == 0:
-        # classical RK4 on the dense history
-        plant_rhs_affine(tn + 0.5 * dt, hist, i, k, sigs, so, pi, pf, theta, tho, False,
-                         work, pvo, sro, fo, ao, jac0, wo)
+        _shared_lookups(tn + 0.5 * dt, k, pi, pf, G, pvo, sro, go_mid, GI, gio_mid)
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        k1 = base + k1r
         for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k1 + l]
-        _affine_apply(work, fo, ao, n, xso, k2)
-        for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + 0.5 * dt * work[k2 + l]
-        _affine_apply(work, fo, ao, n, xso, k3)
+            work[k1 + l] = hist[bk, i, H_XDR, l]
+        if method == 0:
+            # classical RK4 on the dense history
+            fo = base + rhsr
+            xso = base + xsr
+            _env_rhs(tn + 0.5 * dt, i, k, hist, sigs, i * sw, pi, pf, G, pvo, sro, go_mid, GI,
+                     gio_mid, work, fo, base + wr, jac0)
+            for l in range(n):
+                work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + l]
+            _shared_apply(work, fo, G, a0_mid, n, xso, k1 + n)
+            for l in range(n):
+                work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + n + l]
+            _shared_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
 
 
-@_hot_inline
-def _step_end(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-              row, out, jac0):
-    """Phase 2: F and A0 at the end of the step, k4, x_k+1 and its left derivative."""
-    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
-     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
-    param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
-    plant_rhs_affine(tn + dt, hist, i, k, sigs, so, pi, pf, theta, tho, False, work, pvo,
-                     sro, fo, ao, jac0, wo)
-    if method == 0:
-        for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l] + dt * work[k3 + l]
-        _affine_apply(work, fo, ao, n, xso, k4)
-        for l in range(n):
-            work[x1 + l] = hist[b, i, H_X, l] + dt * _SIXTH * (
-                work[k1 + l] + 2.0 * work[k2 + l] + 2.0 * work[k3 + l] + work[k4 + l]
-            )
-    else:
-        for l in range(n):
-            work[x1 + l] = hist[b, i, H_X, l] + dt * work[k1 + l]
-    # derivatives at the new grid point: left (this step's sides), right (the next step's)
-    _affine_apply(work, fo, ao, n, x1, dxl)
+@_hot
+def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G,
+               GI):
+    """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
+    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+    param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
+    _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        k1 = base + k1r
+        fo = base + rhsr
+        xso = base + xsr
+        x1 = base + x1r
+        _env_rhs(tn + dt, i, k, hist, sigs, i * sw, pi, pf, G, pvo, sro, go_end, GI, gio_end,
+                 work, fo, base + wr, jac0)
+        if method == 0:
+            for l in range(n):
+                work[xso + l] = hist[bk, i, H_X, l] + dt * work[k1 + 2 * n + l]
+            _shared_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
+            for l in range(n):
+                work[x1 + l] = hist[bk, i, H_X, l] + dt * _SIXTH * (
+                    work[k1 + l] + 2.0 * work[k1 + n + l] + 2.0 * work[k1 + 2 * n + l]
+                    + work[k1 + 3 * n + l]
+                )
+        else:
+            for l in range(n):
+                work[x1 + l] = hist[bk, i, H_X, l] + dt * work[k1 + l]
+        _shared_apply(work, fo, G, a0_end, n, x1, base + dxlr)
 
 
-@_hot_inline
-def _step_store(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                row, out, jac0):
+@_hot
+def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G):
     """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
     new grid point stored."""
-    (n, U, M, dt, k, tn, b, base, so, tho, pvo, sro, sro2, k1, k2, k3, k4, xso, x1, dxl, dxr,
-     rhso, fo, ao, wo) = _step_offsets(i, kstep, sw, pi, pf, row)
-    if _needs_two_sided(tn + dt, pi, pf, work, pvo, sigs, so):
-        param_values_at(tn + 1.5 * dt, pi, pf, theta, tho, False, work, pvo)
-        step_s_refs(tn + 1.5 * dt, pi, pf, work, pvo, work, sro2)
-        param_values_at(tn + dt, pi, pf, theta, tho, False, work, pvo)
-        # lookups up to t_k+1 are interpolations once the point is stored
-        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
-        plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, so, pi, pf, work, pvo, theta,
-                  tho, False, work, sro2, work, dxr, jac0, False, work, rhso)
-    else:
-        for l in range(n):
-            work[dxr + l] = work[dxl + l]
-    _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
-    kstep[i] = k + 1
+    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+    jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
+    two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        x1 = base + x1r
+        dxl = base + dxlr
+        dxr = base + dxrr
+        if two_sided or (jumps and _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, i * sw)):
+            pv = base + pvr
+            param_values_at(tn + 1.5 * dt, pi, pf, theta, 0, False, work, pv)
+            step_s_refs(tn + 1.5 * dt, pi, pf, work, pv, work, base + sr2r)
+            param_values_at(tn + dt, pi, pf, theta, 0, False, work, pv)
+            # lookups up to t_k+1 are interpolations once the point is stored
+            _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+            plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, i * sw, pi, pf, work, pv, theta,
+                      0, False, work, base + sr2r, work, dxr, jac0, False, work, base + rhsr)
+        else:
+            for l in range(n):
+                work[dxr + l] = work[dxl + l]
+        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+        kstep[i] = k + 1
 
 
-@_hot_inline
-def _step_observe(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                  row, out, jac0):
-    """Phase 4: sub-env i's output row at its new grid point."""
-    n = _dim(pi, D_N)
+@_hot
+def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row,
+                   out, jac0, G, GI):
+    """Phase 4: the observations at t_k+1 = (k + 1) dt; G[pvo:] holds the true parameter
+    values there (from phase 2)."""
+    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
     U = _dim(pi, D_U)
-    k = kstep[i]
+    t = (k + 1) * dt
+    for r in range(max(_dim(pi, D_T) * n, 1)):
+        G[sro_obs + r] = t + 1.0  # right limits, as the observed x'(t)
+    _shared_lookups(t, k + 1, pi, pf, G, pvo, sro_obs, go_obs, GI, gio_obs)
     nrow = 2 * n
-    _observe(i, k, hist, sigs, i * sw, pi, pf, noise, i * block * nrow + (k % block) * nrow, out,
-             theta, i * U, U > 0, work, i * row, jac0)
+    noise_row = ((k + 1) % block) * nrow
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        _observe(i, k + 1, hist, sigs, i * sw, pi, pf, noise,
+                 i * block * nrow + noise_row, out, theta, i * U, U > 0, work,
+                 i * row, jac0, G, pvo, GI, go_obs, gio_obs)
+
+
+@_hot
+def _step_group(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method,
+                work, row, out, jac0, G, GI):
+    """Step by dt the sub-envs lo <= i < hi with gid[i] == g, all at grid point k: each phase
+    computes its shared lookups once, then loops over the sub-envs."""
+    _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0,
+                    G, GI)
+    _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI)
+    _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G)
+    _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row,
+                   out, jac0, G, GI)
+
+
+@_hot
+def _step_batch(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
+                row, out, jac0, gid, G, GI):
+    """Step the sub-envs lo <= i < hi where mask is true by dt (RK4, or Euler for method 1),
+    grouped by grid point (`_step_group`): up to MAX_GROUPS distinct grid points share their
+    lookups, a sub-env at any further one is stepped alone (the same arithmetic)."""
+    ko = _shared_layout(pi)[-1]
+    used = 0
+    alone = False
+    for i in range(lo, hi):
+        if not mask[i]:
+            gid[i] = -1
+            continue
+        k = kstep[i]
+        g = 0
+        while g < used and GI[ko + g] != k:
+            g += 1
+        if g == used:
+            if used < MAX_GROUPS:
+                GI[ko + used] = k
+                used += 1
+            else:
+                g = -2
+                alone = True
+        gid[i] = g
+    for g in range(used):
+        _step_group(lo, hi, gid, g, GI[ko + g], theta, hist, kstep, sigs, sw, pi, pf, noise,
+                    block, method, work, row, out, jac0, G, GI)
+    if alone:
+        for i in range(lo, hi):
+            if gid[i] == -2:
+                gid[i] = MAX_GROUPS
+                _step_group(i, i + 1, gid, MAX_GROUPS, kstep[i], theta, hist, kstep, sigs, sw,
+                            pi, pf, noise, block, method, work, row, out, jac0, G, GI)
 
 
 @_hot
@@ -1467,38 +1765,14 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
     if _validate(mask, theta, pi, pf, out):
         return out
     jac0 = np.empty((1, 1))
-    work = work_all.reshape(-1)
-    row = work_all.shape[1]
-    flat_theta = theta.reshape(-1)
-    flat_sigs = sigs.reshape(-1)
-    flat_noise = noise.reshape(-1)
-    _step_range(0, N, mask, flat_theta, hist, kstep, flat_sigs, sigs.shape[1], pi, pf,
-                flat_noise, noise.shape[1], method, work, row, out, jac0)
+    floats, ints = shared_sizes(pi)
+    G = np.empty(floats)
+    GI = np.zeros(ints, dtype=np.int64)
+    gid = np.empty(N, dtype=np.int64)
+    _step_batch(0, N, mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1), sigs.shape[1], pi,
+                pf, noise.reshape(-1), noise.shape[1], method, work_all.reshape(-1),
+                work_all.shape[1], out, jac0, gid, G, GI)
     return out
-
-
-@_hot
-def _step_range(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                row, out, jac0):
-    """Step the sub-envs lo <= i < hi where mask is true by dt (RK4, or Euler for method 1):
-    each phase over all of them in turn, one compiled loop per phase so that each loop's code
-    stays small (no reference counting, no call per sub-env)."""
-    for i in range(lo, hi):
-        if mask[i]:
-            _step_midpoint(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                        row, out, jac0)
-    for i in range(lo, hi):
-        if mask[i]:
-            _step_end(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                        row, out, jac0)
-    for i in range(lo, hi):
-        if mask[i]:
-            _step_store(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                        row, out, jac0)
-    for i in range(lo, hi):
-        if mask[i]:
-            _step_observe(i, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                        row, out, jac0)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -1515,10 +1789,14 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
     flat_sigs = sigs.reshape(-1)
     flat_noise = noise.reshape(-1)
     chunks = min(N, 64)  # contiguous blocks of sub-envs, more blocks than threads
+    floats, ints = shared_sizes(pi)
+    G = np.empty((chunks, floats))
+    GI = np.zeros((chunks, ints), dtype=np.int64)
+    gid = np.empty(N, dtype=np.int64)
     for c in nb.prange(chunks):
-        _step_range(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
+        _step_batch(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
                     flat_sigs, sigs.shape[1], pi, pf, flat_noise, noise.shape[1], method, work,
-                    row, out, jac0)
+                    row, out, jac0, gid, G[c], GI[c])
     return out
 
 
