@@ -99,7 +99,7 @@ def main(argv=None) -> None:
 
     def generic():
         return plant._step(mask, estimates, plant.hist, plant.kstep, plant.sigs, plant.pi, plant.pf,
-                           plant.noise, 0, plant.work)
+                           plant.noise, 0, plant.work, *plant._shared)
 
     hand_hist, hand_k = start_hist.copy(), start_k.copy()
 

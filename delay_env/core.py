@@ -1045,7 +1045,8 @@ def work_size(scenario: Scenario) -> int:
 
 @_hot
 def _row_layout(n, p, P, T):
-    """Offsets in a sub-env's work row: pv, srefs, srefs2, k1..k4, xs, x1, dxl, dxr, f, u, rhs."""
+    """Offsets in a sub-env's work row: pv, srefs, srefs2, k1..k4, xs, x1, dxl, dxr, f, u, the
+    residual's own lookups (`_own_lookup`, 7 + 2n per (term, row)), rhs."""
     pv = 0
     sr = pv + max(P, 1)
     sr2 = sr + max(T * n, 1)
@@ -1056,8 +1057,9 @@ def _row_layout(n, p, P, T):
     dxr = dxl + n
     f = dxr + n
     uo = f + n
-    rhs = uo + 2 * p
-    return pv, sr, sr2, k1, xs, x1, dxl, dxr, f, uo, rhs
+    own = uo + 2 * p
+    rhs = own + max(T * n, 1) * (7 + 2 * n)
+    return pv, sr, sr2, k1, xs, x1, dxl, dxr, f, uo, own, rhs
 
 
 def work_row_size(scenario: Scenario) -> int:
@@ -1069,59 +1071,10 @@ def work_row_size(scenario: Scenario) -> int:
 
 # --- reset and step ----------------------------------------------------------------------
 @_hot_inline
-def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, work, base, jac0,
-             pv, pvs, GI, go, gio):
-    """Fill out[i] with the observation at grid point k and the diagnostics of the estimate
-    th[tho:tho+U] held over the last step; noise[no:no+2n] is this step's standard noise.
-
-    pv[pvs:pvs+P] are the true parameter values at t_k (`param_values_at`), copied into the
-    row's pv slot; the residual then substitutes th in them. pv is also the G of the shared
-    lookups at t_k (slot go, gio of `_shared_lookups`, s_ref = t + 1) that the residual uses
-    when has_action."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
+def truth_values(pi, pf, pv, pvo, dst, do):
+    """dst[do:do+U] = the truth of each action column: its parameter's value in pv[pvo:] (the
+    values at the time of interest), or the true kernel weight at its grid point."""
     U = _dim(pi, D_U)
-    T = _dim(pi, D_T)
-    P = _dim(pi, D_P_)
-    pvo, sro, _, _, xso, _, _, _, fo, uo, rhso = _row_layout(n, p, P, T)
-    pvo += base
-    sro += base
-    xso += base
-    fo += base
-    uo += base
-    rhso += base
-    for c in range(P):
-        work[pvo + c] = pv[pvs + c]
-    sc = _fseg(pi, FS_SCAL)
-    dt = pf[sc]
-    noise_std = pf[sc + 2]
-    t = k * dt
-    M = _dim(pi, D_M)
-    b = k & (M - 1)
-    o = 0
-    out[i, o] = t
-    o += 1
-    for l in range(n):
-        out[i, o + l] = hist[b, i, H_X, l] + noise_std * noise[no + l]
-        out[i, o + n + l] = hist[b, i, H_XDR, l] + noise_std * noise[no + n + l]
-    o += 2 * n
-    if p > 0:
-        input_value_at(sig, so, t, t + 1.0, pi, pf, work, uo)
-        for m in range(p):
-            out[i, o + m] = work[uo + m]
-            out[i, o + p + m] = work[uo + p + m]
-    o += 2 * p
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
-        fw0 = _fseg(pi, FS_FW)
-        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
-        for l in range(n):
-            out[i, o + l] = pf[fa0 + l] * sw
-    else:
-        for l in range(n):
-            out[i, o + l] = 0.0
-    o += n
-    # truth now (work[pvo:] holds the parameter values at t)
     ck0 = _iseg(pi, IS_COLKIND)
     cr0 = _iseg(pi, IS_COLREF)
     kth0 = _iseg(pi, IS_KTHETA)
@@ -1131,10 +1084,9 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     kwoff0 = _iseg(pi, IS_KWOFF)
     kxi0 = _fseg(pi, FS_KW_XI)
     kv0 = _fseg(pi, FS_KW_V)
-    truth0 = o
     for c in range(U):
         if pi[ck0 + c] == 0:
-            out[i, o + c] = work[pvo + pi[cr0 + c]]
+            dst[do + c] = pv[pvo + pi[cr0 + c]]
         else:
             q = pi[cr0 + c]
             K = pi[kgrid0 + q]
@@ -1151,36 +1103,53 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
                     m += 1
                 wgt = (xi - pf[kxi0 + m]) / (pf[kxi0 + m + 1] - pf[kxi0 + m])
                 val = (1.0 - wgt) * pf[kv0 + m] + wgt * pf[kv0 + m + 1]
-            out[i, o + c] = val
-    o += U
-    res0 = o
-    o += n
-    err0 = o
-    o += U
-    if not has_action:
+            dst[do + c] = val
+
+
+@_hot_inline
+def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, work, uo, sw, truth, to):
+    """Fill out[i] with the observation at grid point k, the truth (truth[to:to+U]) and the
+    divergence flag, with no residual yet (NaN; error NaN, reward 0: `_observe_residual`
+    fills them in); noise[no:no+2n] is this step's standard noise, sw the forcing factor
+    sin(omega t + phase) at t_k, work[uo:uo+2p] scratch for the input."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    U = _dim(pi, D_U)
+    sc = _fseg(pi, FS_SCAL)
+    dt = pf[sc]
+    noise_std = pf[sc + 2]
+    t = k * dt
+    b = k & (_dim(pi, D_M) - 1)
+    out[i, 0] = t
+    o = 1
+    for l in range(n):
+        out[i, o + l] = hist[b, i, H_X, l] + noise_std * noise[no + l]
+        out[i, o + n + l] = hist[b, i, H_XDR, l] + noise_std * noise[no + n + l]
+    o += 2 * n
+    if p > 0:
+        input_value_at(sig, so, t, t + 1.0, pi, pf, work, uo)
+        for m in range(p):
+            out[i, o + m] = work[uo + m]
+            out[i, o + p + m] = work[uo + p + m]
+    o += 2 * p
+    if _dim(pi, D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
         for l in range(n):
-            out[i, res0 + l] = math.nan
-        for c in range(U):
-            out[i, err0 + c] = math.nan
-        out[i, o] = 0.0
+            out[i, o + l] = pf[fa0 + l] * sw
     else:
-        # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
-        substitute_theta(pi, th, tho, work, pvo)
         for l in range(n):
-            work[xso + l] = hist[b, i, H_X, l]
-        _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
-                          rhso + n + n * n, pv, go, GI, gio, jac0)
-        _affine_apply(work, rhso, rhso + n, n, xso, fo)
-        for l in range(n):
-            out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
-        inv_range0 = _fseg(pi, FS_INV_RANGE)
-        total = 0.0
-        for c in range(U):
-            e = abs(th[tho + c] - out[i, truth0 + c])
-            out[i, err0 + c] = e
-            total += e * pf[inv_range0 + c]
-        # reward: minus the normalised absolute error, integrated: the return is -IAE
-        out[i, o] = -pf[sc + 6] * total  # dt / U (0 without unknowns)
+            out[i, o + l] = 0.0
+    o += n
+    for c in range(U):
+        out[i, o + c] = truth[to + c]
+    o += U
+    for l in range(n):
+        out[i, o + l] = math.nan
+    o += n
+    for c in range(U):
+        out[i, o + c] = math.nan
+    o += U
+    out[i, o] = 0.0
     diverged = 0.0
     bound = pf[sc + 3]
     for l in range(n):
@@ -1190,6 +1159,134 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, th, tho, has_action, w
     out[i, o + 1] = diverged
     out[i, o + 2] = 0.0
     out[i, o + 3] = -1.0
+
+
+@_hot_inline
+def _residual_entries(pi, pf, G, GI, go, gio):
+    """The residual's model entries as a flat list (inputless scenarios without kernels): per
+    entry (row j, column, kind, (term, row) r, action column of its coefficient or -1) in GI,
+    (value with the true parameters, coefficient) in G; kind 0: delayed state at a delay
+    every sub-env shares (the lookups of slot go, gio), 1: the state itself (A0), 2: at a
+    delay of the sub-env's own (`_own_lookup`)."""
+    n = _dim(pi, D_N)
+    T = _dim(pi, D_T)
+    resf, resi = _residual_entry_offsets(pi)
+    val_o = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)[4]
+    mode_o = gio
+    tdidx0, _, eoff0, ecol0, _, eidx0, ec0 = term_segments(pi)
+    p2c0 = _iseg(pi, IS_P2COL)
+    count = 0
+    for r in range(T * n):
+        didx = pi[tdidx0 + r]
+        own = didx >= 0 and pi[p2c0 + didx] >= 0
+        kind = 2 if own else (1 if GI[mode_o + r] == _L_NOW else 0)
+        for e in range(pi[eoff0 + r], pi[eoff0 + r + 1]):
+            idx = pi[eidx0 + e]
+            q = resi + 1 + 5 * count
+            GI[q] = r % n
+            GI[q + 1] = pi[ecol0 + e]
+            GI[q + 2] = kind
+            GI[q + 3] = r
+            GI[q + 4] = pi[p2c0 + idx] if idx >= 0 else -1
+            G[resf + 2 * count] = G[val_o + e]
+            G[resf + 2 * count + 1] = pf[ec0 + e]
+            count += 1
+    GI[resi] = count
+
+
+@_hot_inline
+def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, go, GI, gio):
+    """F at work[fo:] and A0 at work[ao:] of the residual for sub-env i from the flat entry
+    list (`_residual_entries`): the sum `_env_residual_rhs` computes, in the same order."""
+    n = _dim(pi, D_N)
+    T = _dim(pi, D_T)
+    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    resf, resi = _residual_entry_offsets(pi)
+    span = 7 + 2 * n
+    for j in range(n):
+        work[fo + j] = 0.0
+        for l in range(n):
+            work[ao + j * n + l] = 0.0
+    for q in range(GI[resi]):
+        qi = resi + 1 + 5 * q
+        j = GI[qi]
+        col = GI[qi + 1]
+        kind = GI[qi + 2]
+        r = GI[qi + 3]
+        pc = GI[qi + 4]
+        val = G[resf + 2 * q] if pc < 0 else G[resf + 2 * q + 1] * th[tho + pc]
+        if kind == 0:
+            w = w_o + 4 * r
+            work[fo + j] += val * _shared_delayed(
+                hist, i, col, GI[mode_o + r], GI[a_o + r], GI[b_o + r], G[w], G[w + 1],
+                G[w + 2], G[w + 3], G, past_o + 2 * n * r, sx_o + r)
+        elif kind == 1:
+            work[ao + j * n + col] += val
+        else:
+            o = owno + r * span
+            mode = int(work[o])
+            if mode == _L_NOW:
+                work[ao + j * n + col] += val
+            else:
+                work[fo + j] += val * _shared_delayed(
+                    hist, i, col, mode, int(work[o + 1]), int(work[o + 2]), work[o + 3],
+                    work[o + 4], work[o + 5], work[o + 6], work, o + 7, o + 3)
+    if _dim(pi, D_FORC) == 1:
+        fa0 = _fseg(pi, FS_FAMP)
+        sw = G[sw_o]
+        for j in range(n):
+            work[fo + j] += pf[fa0 + j] * sw
+
+
+@_hot_inline
+def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac0, pv, pvs, GI,
+                      go, gio):
+    """The diagnostics in out[i] of the estimate th[tho:tho+U] held over the last step: the
+    residual at grid point k, the error and the reward (after `_observe`).
+
+    pv[pvs:pvs+P] are the true parameter values at t_k (`param_values_at`), copied into the
+    row's pv slot and th substituted in them (with an input or kernels; otherwise the flat
+    entry list of `_residual_entries` is used). pv is also the G of the lookups shared at t_k
+    (slot go, gio of `_shared_lookups`, s_ref = t + 1)."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    U = _dim(pi, D_U)
+    P = _dim(pi, D_P_)
+    pvo, _, _, _, xso, _, _, _, fo, _, owno, rhso = _row_layout(n, p, P, _dim(pi, D_T))
+    pvo += base
+    xso += base
+    fo += base
+    rhso += base
+    sc = _fseg(pi, FS_SCAL)
+    t = k * pf[sc]
+    b = k & (_dim(pi, D_M) - 1)
+    # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
+    for l in range(n):
+        work[xso + l] = hist[b, i, H_X, l]
+    if p == 0 and _dim(pi, D_Q) == 0:
+        _env_residual_entries(i, hist, pi, pf, th, tho, work, rhso, rhso + n, base + owno, pv,
+                              go, GI, gio)
+    else:
+        for c in range(P):
+            work[pvo + c] = pv[pvs + c]
+        substitute_theta(pi, th, tho, work, pvo)
+        _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
+                          rhso + n + n * n, pv, go, GI, gio, jac0, base + owno)
+    _affine_apply(work, rhso, rhso + n, n, xso, fo)
+    truth0 = 1 + 3 * n + 2 * p
+    res0 = truth0 + U
+    err0 = res0 + n
+    for l in range(n):
+        out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
+    inv_range0 = _fseg(pi, FS_INV_RANGE)
+    total = 0.0
+    for c in range(U):
+        e = abs(th[tho + c] - out[i, truth0 + c])
+        out[i, err0 + c] = e
+        total += e * pf[inv_range0 + c]
+    # reward: minus the normalised absolute error, integrated: the return is -IAE
+    out[i, err0 + U] = -pf[sc + 6] * total  # dt / U (0 without unknowns)
 
 
 @_jit
@@ -1206,7 +1303,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     out = np.full((N, output_columns(pi)), np.nan)
     dt = pf[_fseg(pi, FS_SCAL)]
     x0_0 = _fseg(pi, FS_X0)
-    pvo, sro, _, _, xso, _, _, _, fo, _, rhso = _row_layout(n, p, P, T)
+    pvo, sro, _, _, xso, _, _, _, fo, uo, _, rhso = _row_layout(n, p, P, T)
     theta = np.zeros(max(U, 1))
     jac0 = np.empty((1, 1))
     flat_sigs = sigs.reshape(-1)
@@ -1230,8 +1327,13 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
                   False, work, sro, work, fo, jac0, False, work, rhso)
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
         history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
-        _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, theta, 0,
-                 False, work, 0, jac0, work, pvo, kstep, 0, 0)
+        truth_values(pi, pf, work, pvo, work, rhso)
+        forcing = 0.0
+        if _dim(pi, D_FORC) == 1:
+            fw0 = _fseg(pi, FS_FW)
+            forcing = math.sin(pf[fw0] * 0.0 + pf[fw0 + 1])  # at t = 0, as the steps compute it
+        _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, work, uo,
+                 forcing, work, rhso)
     return out
 
 
@@ -1244,7 +1346,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
 # same order, whatever its group: a sub-env of a batch equals a single env step for step.
 
 # how x(t - d) is found for a (term, row) of `_shared_lookups`
-_L_NONE, _L_NOW, _L_PAST, _L_K0, _L_HERMITE, _L_OWN = range(6)
+_L_NONE, _L_NOW, _L_PAST, _L_K0, _L_HERMITE = range(5)
 
 #: groups of distinct grid points per batch step; further sub-envs are stepped one by one
 MAX_GROUPS = 4
@@ -1254,7 +1356,9 @@ MAX_GROUPS = 4
 def _slot_offsets(n, Tn, E, go, gio):
     """Offsets of one evaluation time's shared lookups in G (float) and GI (int): delayed
     times s, clamped s (k = 0), Hermite weights (4 per r), past values (2n per r), entry
-    values, A0 (n*n), the forcing factor; mode, interval ends a, b, has-input flag per r."""
+    values, A0 (n*n), the forcing factor; mode, interval ends a, b, has-input flag per r;
+    then the delayed-state entries as a flat list: their values in G, their count and
+    (row j, r, column) in GI."""
     s_o = go
     sx_o = s_o + Tn
     w_o = sx_o + Tn
@@ -1262,12 +1366,22 @@ def _slot_offsets(n, Tn, E, go, gio):
     val_o = past_o + 2 * n * Tn
     a0_o = val_o + E
     sw_o = a0_o + n * n
-    return s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, gio, gio + Tn, gio + 2 * Tn, gio + 3 * Tn
+    return (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, gio, gio + Tn, gio + 2 * Tn,
+            gio + 3 * Tn, sw_o + 1, gio + 4 * Tn)
 
 
 @_hot
 def shared_sizes(pi):
-    """(floats, ints) of the shared scratch `_step_batch` needs (`_shared_layout`)."""
+    """(floats, ints) of the shared scratch `_step_batch` needs (`_shared_layout`, then the
+    residual's entry list of `_residual_entries`)."""
+    resf, resi = _residual_entry_offsets(pi)
+    E = max(_dim(pi, D_E), 1)
+    return resf + 2 * E, resi + 1 + 5 * E
+
+
+@_hot_inline
+def _residual_entry_offsets(pi):
+    """Where `_residual_entries` writes in G and GI: after the shared layout and the groups."""
     layout = _shared_layout(pi)
     return layout[-2], layout[-1] + MAX_GROUPS
 
@@ -1276,17 +1390,18 @@ def shared_sizes(pi):
 def _shared_layout(pi):
     """Offsets in G and GI: (n, Tn, E, pv, the midpoint srefs, the observation's srefs
     (t + 1), the slots (float, int) of the midpoint, the end and the observation, the size of
-    G, the groups' grid points in GI)."""
+    G (its last U floats the truth at the observation), the groups' grid points in GI)."""
     n = _dim(pi, D_N)
     Tn = max(_dim(pi, D_T) * n, 1)
     E = max(_dim(pi, D_E), 1)
-    slot = Tn * (6 + 2 * n) + E + n * n + 1
+    slot = Tn * (6 + 2 * n) + 2 * E + n * n + 1
+    islot = 4 * Tn + 1 + 3 * E
     pvo = 0
     sro = max(_dim(pi, D_P_), 1)
     sro_obs = sro + Tn
     go_mid = sro_obs + Tn
-    return (n, Tn, E, pvo, sro, sro_obs, go_mid, 0, go_mid + slot, 4 * Tn, go_mid + 2 * slot,
-            8 * Tn, go_mid + 3 * slot, 12 * Tn)
+    return (n, Tn, E, pvo, sro, sro_obs, go_mid, 0, go_mid + slot, islot, go_mid + 2 * slot,
+            2 * islot, go_mid + 3 * slot + max(_dim(pi, D_U), 1), 3 * islot)
 
 
 @_hot_inline
@@ -1307,11 +1422,12 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
     M = _dim(pi, D_M)
     sc = _fseg(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
-    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o,
+     xent_o) = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
     tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     for c in range(n * n):
         G[a0_o + c] = 0.0
+    count = 0
     for r in range(T * n):
         e_lo, e_hi = pi[eoff0 + r], pi[eoff0 + r + 1]
         if e_lo == e_hi:
@@ -1356,6 +1472,15 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
                 G[w_o + 4 * r + 1] = (t3 - 2 * t2 + tau) * dt
                 G[w_o + 4 * r + 2] = -2 * t3 + 3 * t2
                 G[w_o + 4 * r + 3] = (t3 - t2) * dt
+        if not now:
+            for e in range(e_lo, e_hi):
+                if pi[eisb0 + e] == 0:
+                    GI[xent_o + 1 + 3 * count] = j
+                    GI[xent_o + 2 + 3 * count] = r
+                    GI[xent_o + 3 + 3 * count] = pi[ecol0 + e]
+                    G[xval_o + count] = G[val_o + e]
+                    count += 1
+    GI[xent_o] = count
     if _dim(pi, D_FORC) == 1:
         fw0 = _fseg(pi, FS_FW)
         G[sw_o] = math.sin(pf[fw0] * t + pf[fw0 + 1])
@@ -1382,13 +1507,15 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo,
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
-    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o,
+     xent_o) = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
     eoff0 = _iseg(pi, IS_EOFF)
     ecol0 = _iseg(pi, IS_ECOL)
     eisb0 = _iseg(pi, IS_EISB)
     ud = wo + 2 * n
     for j in range(n):
+        if p == 0:  # no input: the flat list of delayed-state entries
+            break
         acc = 0.0
         for term in range(T):
             r = term * n + j
@@ -1412,6 +1539,17 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo,
                     acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
                                                  G, past_o + 2 * n * r, sx_o + r)
         work[fo + j] = acc
+    if p == 0:
+        for j in range(n):
+            work[fo + j] = 0.0
+        for q in range(GI[xent_o]):
+            j = GI[xent_o + 1 + 3 * q]
+            r = GI[xent_o + 2 + 3 * q]
+            col = GI[xent_o + 3 + 3 * q]
+            w = w_o + 4 * r
+            work[fo + j] += G[xval_o + q] * _shared_delayed(
+                hist, i, col, GI[mode_o + r], GI[a_o + r], GI[b_o + r], G[w], G[w + 1],
+                G[w + 2], G[w + 3], G, past_o + 2 * n * r, sx_o + r)
     if _dim(pi, D_Q) > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, G, pvo, G, 0, False, work, fo, jac0,
                      False, work, wo + 2 * (n + p))
@@ -1423,23 +1561,58 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo,
 
 
 @_hot_inline
+def _own_lookup(t, k, d, pi, pf, work, o):
+    """How sub-env x(t - d) is found, for a delay d of its own (an estimate), right limits
+    (s_ref = t + 1): work[o] the mode (`_shared_lookups`' modes), work[o+1:o+3] the Hermite
+    interval's ring slots, work[o+3:o+7] its weights (work[o+3] the clamped s at k = 0),
+    work[o+7:o+7+2n] the initial function's values; as `history_value_at` decides."""
+    n = _dim(pi, D_N)
+    M = _dim(pi, D_M)
+    sc = _fseg(pi, FS_SCAL)
+    dt, tol = pf[sc], pf[sc + 1]
+    s = t - d
+    s_ref = t + 1.0
+    if d <= 0.0:
+        work[o] = _L_NOW
+    elif s < -tol or (s <= tol and s_ref < 0.0):
+        work[o] = _L_PAST
+        _past_value(min(s, 0.0), pi, pf, work, o + 7)
+    else:
+        sx = s if s >= 0.0 else 0.0
+        if k == 0:
+            work[o] = _L_K0
+            work[o + 3] = sx
+        else:
+            work[o] = _L_HERMITE
+            jj, tau = _hermite_interval(k, sx, s_ref, pf[sc + 4], pf[sc + 5], M)
+            work[o + 1] = jj & (M - 1)
+            work[o + 2] = (jj + 1) & (M - 1)
+            t2 = tau * tau
+            t3 = t2 * tau
+            work[o + 3] = 2 * t3 - 3 * t2 + 1
+            work[o + 4] = (t3 - 2 * t2 + tau) * dt
+            work[o + 5] = -2 * t3 + 3 * t2
+            work[o + 6] = (t3 - t2) * dt
+
+
+@_hot_inline
 def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao, wo, G, go,
-                      GI, gio, jac0):
+                      GI, gio, jac0, owno):
     """f(t, x, theta) = F + A0 x of the residual for sub-env i at grid point k, right limits:
     F at work[fo:], A0 at work[ao:] (row-major), pv with theta substituted at work[pvo:].
 
-    The model's sum as in `_env_rhs`; a (term, row) whose delay is estimated looks its own
-    delayed time up (`history_value_at`), the others take the lookups shared at t with
-    s_ref = t + 1 (`_shared_lookups` slot at go, gio)."""
+    The model's sum as in `_env_rhs`; a (term, row) r whose delay is estimated takes its
+    lookup from work[owno + r * (7 + 2n):] (`_own_lookup`), the others the lookups shared at
+    t with s_ref = t + 1 (`_shared_lookups` slot at go, gio)."""
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
-    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _) = _slot_offsets(
+    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
         n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
     tdidx0, _, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     p2c0 = _iseg(pi, IS_P2COL)
-    xd = wo
     ud = wo + 2 * n
+    span = 7 + 2 * n
     for j in range(n):
         for l in range(n):
             work[ao + j * n + l] = 0.0
@@ -1451,21 +1624,25 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
                 continue
             didx = pi[tdidx0 + r]
             if didx >= 0 and pi[p2c0 + didx] >= 0:  # an estimated delay: this sub-env's own
+                o = owno + r * span
                 s = t - work[pvo + didx]
-                mode = _L_NOW if work[pvo + didx] <= 0.0 else _L_OWN
-                if mode == _L_OWN:
-                    history_value_at(hist, i, k, s, t + 1.0, pi, pf, work, xd, False)
+                mode = int(work[o])
+                a = int(work[o + 1])
+                b = int(work[o + 2])
+                h00, h10, h01, h11 = work[o + 3], work[o + 4], work[o + 5], work[o + 6]
+                lookups, past, sx = work, o + 7, o + 3
             else:
                 s = G[s_o + r]
                 mode = GI[mode_o + r]
+                a = GI[a_o + r]
+                b = GI[b_o + r]
+                h00 = G[w_o + 4 * r]
+                h10 = G[w_o + 4 * r + 1]
+                h01 = G[w_o + 4 * r + 2]
+                h11 = G[w_o + 4 * r + 3]
+                lookups, past, sx = G, past_o + 2 * n * r, sx_o + r
             if p > 0:
                 input_value_at(sig, so, s, t + 1.0, pi, pf, work, ud, False)
-            a = GI[a_o + r]
-            b = GI[b_o + r]
-            h00 = G[w_o + 4 * r]
-            h10 = G[w_o + 4 * r + 1]
-            h01 = G[w_o + 4 * r + 2]
-            h11 = G[w_o + 4 * r + 3]
             for e in range(e_lo, e_hi):
                 col = pi[ecol0 + e]
                 idx = pi[eidx0 + e]
@@ -1475,11 +1652,9 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
                     acc += val * work[ud + col]
                 elif mode == _L_NOW:
                     work[ao + j * n + col] += val
-                elif mode == _L_OWN:
-                    acc += val * work[xd + col]
                 else:
                     acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
-                                                 G, past_o + 2 * n * r, sx_o + r)
+                                                 lookups, past, sx)
         work[fo + j] = acc
     if _dim(pi, D_Q) > 0:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True, work, fo, jac0,
@@ -1511,11 +1686,11 @@ def _group_offsets(pi, pf, k):
     P = _dim(pi, D_P_)
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
-    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
+    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, ownr, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
     return (n, p, dt, k * dt, k & (M - 1), pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end,
             go_obs, gio_obs, _slot_offsets(n, Tn, E, go_mid, gio_mid)[5],
             _slot_offsets(n, Tn, E, go_end, gio_end)[5], pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr,
-            rhsr, rhsr + n + n * n)
+            rhsr, rhsr + n + n * n, ownr)
 
 
 @_hot
@@ -1524,7 +1699,8 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
     """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
     midpoint, the lookups there, RK4's k1, k2 and k3."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
+                                                                                        k)
     param_values_at(tn + 0.5 * dt, pi, pf, theta, 0, False, G, pvo)
     step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
     if method == 0:
@@ -1555,7 +1731,8 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
                GI):
     """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
+                                                                                        k)
     param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
     _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
     for i in range(lo, hi):
@@ -1588,7 +1765,8 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
     """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
     new grid point stored."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
+                                                                                        k)
     jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
     two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
     for i in range(lo, hi):
@@ -1620,20 +1798,43 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
     """Phase 4: the observations at t_k+1 = (k + 1) dt; G[pvo:] holds the true parameter
     values there (from phase 2)."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr) = _group_offsets(pi, pf, k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
+                                                                                        k)
     U = _dim(pi, D_U)
     t = (k + 1) * dt
     for r in range(max(_dim(pi, D_T) * n, 1)):
         G[sro_obs + r] = t + 1.0  # right limits, as the observed x'(t)
     _shared_lookups(t, k + 1, pi, pf, G, pvo, sro_obs, go_obs, GI, gio_obs)
+    # the lookups at estimated delays, one tight loop over the sub-envs before the rest
+    tdidx0 = _iseg(pi, IS_TDIDX)
+    eoff0 = _iseg(pi, IS_EOFF)
+    p2c0 = _iseg(pi, IS_P2COL)
+    span = 7 + 2 * n
+    for r in range(_dim(pi, D_T) * n):
+        didx = pi[tdidx0 + r]
+        if pi[eoff0 + r] == pi[eoff0 + r + 1] or didx < 0 or pi[p2c0 + didx] < 0:
+            continue
+        c = pi[p2c0 + didx]
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span)
+    if p == 0 and _dim(pi, D_Q) == 0:
+        _residual_entries(pi, pf, G, GI, go_obs, gio_obs)
+    truth_o = _shared_layout(pi)[-2] - max(U, 1)
+    truth_values(pi, pf, G, pvo, G, truth_o)
+    sw_obs = _slot_offsets(n, max(_dim(pi, D_T) * n, 1), max(_dim(pi, D_E), 1), go_obs,
+                           gio_obs)[6]
     nrow = 2 * n
     noise_row = ((k + 1) % block) * nrow
+    uor = _row_layout(n, p, _dim(pi, D_P_), _dim(pi, D_T))[9]
     for i in range(lo, hi):
         if gid[i] != g:
             continue
-        _observe(i, k + 1, hist, sigs, i * sw, pi, pf, noise,
-                 i * block * nrow + noise_row, out, theta, i * U, U > 0, work,
-                 i * row, jac0, G, pvo, GI, go_obs, gio_obs)
+        _observe(i, k + 1, hist, sigs, i * sw, pi, pf, noise, i * block * nrow + noise_row, out,
+                 work, i * row + uor, G[sw_obs], G, truth_o)
+        if U > 0:
+            _observe_residual(i, k + 1, hist, sigs, i * sw, pi, pf, out, theta, i * U, work,
+                              i * row, jac0, G, pvo, GI, go_obs, gio_obs)
 
 
 @_hot
@@ -1658,9 +1859,12 @@ def _step_batch(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block
     ko = _shared_layout(pi)[-1]
     used = 0
     alone = False
+    width = out.shape[1]
     for i in range(lo, hi):
         if not mask[i]:
             gid[i] = -1
+            for c in range(width):
+                out[i, c] = math.nan
             continue
         k = kstep[i]
         g = 0
@@ -1755,32 +1959,42 @@ def batch_outcome(out, stepping, kstep, n_steps):
 
 
 @_jit
-def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
+def _checked_output(mask, theta, pi, pf):
+    """(out, refused): the (N, width) output rows, uninitialised, and whether an action is
+    refused; then out is NaN but for the code columns `_validate` sets."""
+    out = np.empty((mask.shape[0], output_columns(pi)))
+    if _validate(mask, theta, pi, pf, out):
+        out[:] = np.nan
+        _validate(mask, theta, pi, pf, out)
+        return out, True
+    return out, False
+
+
+@_jit
+def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G, GI, gid):
     """Advance the sub-envs where mask is true by one dt; theta (N, U) is the estimate each
     holds over the step (checked: finite and within bounds, else nothing is changed).
 
-    method 0: classical RK4; 1: explicit Euler. Returns the (N, width) output rows."""
-    N = mask.shape[0]
-    out = np.full((N, output_columns(pi)), np.nan)
-    if _validate(mask, theta, pi, pf, out):
+    method 0: classical RK4; 1: explicit Euler. G, GI are scratch of `shared_sizes` (float,
+    int64), gid (N,) int64. Returns the (N, width) output rows (NaN where mask is false)."""
+    out, refused = _checked_output(mask, theta, pi, pf)
+    if refused:
         return out
     jac0 = np.empty((1, 1))
-    floats, ints = shared_sizes(pi)
-    G = np.empty(floats)
-    GI = np.zeros(ints, dtype=np.int64)
-    gid = np.empty(N, dtype=np.int64)
-    _step_batch(0, N, mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1), sigs.shape[1], pi,
-                pf, noise.reshape(-1), noise.shape[1], method, work_all.reshape(-1),
-                work_all.shape[1], out, jac0, gid, G, GI)
+    _step_batch(0, mask.shape[0], mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1),
+                sigs.shape[1], pi, pf, noise.reshape(-1), noise.shape[1], method,
+                work_all.reshape(-1), work_all.shape[1], out, jac0, gid, G, GI)
     return out
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
-def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all):
-    """`step_envs` with the sub-envs spread over the cores (large batches)."""
+def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G0, GI0,
+                       gid):
+    """`step_envs` with the sub-envs spread over the cores (large batches); it allocates its
+    own scratch per block (G0 and GI0 are not used)."""
     N = mask.shape[0]
-    out = np.full((N, output_columns(pi)), np.nan)
-    if _validate(mask, theta, pi, pf, out):
+    out, refused = _checked_output(mask, theta, pi, pf)
+    if refused:
         return out
     jac0 = np.empty((1, 1))
     work = work_all.reshape(-1)
@@ -1792,7 +2006,6 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
     floats, ints = shared_sizes(pi)
     G = np.empty((chunks, floats))
     GI = np.zeros((chunks, ints), dtype=np.int64)
-    gid = np.empty(N, dtype=np.int64)
     for c in nb.prange(chunks):
         _step_batch(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
                     flat_sigs, sigs.shape[1], pi, pf, flat_noise, noise.shape[1], method, work,

@@ -101,6 +101,8 @@ class Plant:
         self.n_steps = scenario.n_steps
         self._all = np.ones(N, dtype=bool)
         self._step = core.step_envs_parallel if parallel else core.step_envs
+        floats, ints = core.shared_sizes(self.pi)
+        self._shared = np.empty(floats), np.zeros(ints, dtype=np.int64), np.empty(N, dtype=np.int64)
 
     # -- episode control -----------------------------------------------------------------
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
@@ -136,7 +138,7 @@ class Plant:
                 for i in due:
                     self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
         out = self._step(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
-                         self.noise, self._method_code, self.work)
+                         self.noise, self._method_code, self.work, *self._shared)
         if saved is not None and (out[:, self.layout.code] > 0.0).any():
             for i, state, block_values in saved:
                 rngs[i].bit_generator.state = state
