@@ -619,9 +619,13 @@ def history_prefix(hist, i, k, s, pi, pf, p0, p1):
 def _history_push_inline(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
     drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
-    n = _dim(pi, D_N)
-    M = _dim(pi, D_M)
-    dt = pf[_fseg(pi, FS_SCAL)]
+    _history_push_sized(hist, i, k, xs, xo, dls, dlo, drs, dro, _dim(pi, D_N), _dim(pi, D_M),
+                        pf[_fseg(pi, FS_SCAL)])
+
+
+@_hot_inline
+def _history_push_sized(hist, i, k, xs, xo, dls, dlo, drs, dro, n, M, dt):
+    """`_history_push_inline` with the sizes given (n, the ring length M, dt)."""
     b = k & (M - 1)
     if k == 0:
         for l in range(n):
@@ -1107,19 +1111,24 @@ def truth_values(pi, pf, pv, pvo, dst, do):
 
 
 @_hot_inline
-def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, work, uo, sw, truth, to):
+def _observe_constants(pi, pf):
+    """What `_observe` reads of the scenario, read once per batch: (n, p, U, has forcing,
+    forcing amplitudes' offset, dt, noise std, divergence bound, ring length)."""
+    sc = _fseg(pi, FS_SCAL)
+    return (_dim(pi, D_N), _dim(pi, D_P), _dim(pi, D_U), _dim(pi, D_FORC) == 1,
+            _fseg(pi, FS_FAMP), pf[sc], pf[sc + 2], pf[sc + 3], _dim(pi, D_M))
+
+
+@_hot_inline
+def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, work, uo, sw, truth, to, oc):
     """Fill out[i] with the observation at grid point k, the truth (truth[to:to+U]) and the
     divergence flag, with no residual yet (NaN; error NaN, reward 0: `_observe_residual`
     fills them in); noise[no:no+2n] is this step's standard noise, sw the forcing factor
-    sin(omega t + phase) at t_k, work[uo:uo+2p] scratch for the input."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    sc = _fseg(pi, FS_SCAL)
-    dt = pf[sc]
-    noise_std = pf[sc + 2]
+    sin(omega t + phase) at t_k, work[uo:uo+2p] scratch for the input; oc is
+    `_observe_constants`."""
+    n, p, U, forcing, fa0, dt, noise_std, bound, M = oc
     t = k * dt
-    b = k & (_dim(pi, D_M) - 1)
+    b = k & (M - 1)
     out[i, 0] = t
     o = 1
     for l in range(n):
@@ -1132,8 +1141,7 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, work, uo, sw, truth, t
             out[i, o + m] = work[uo + m]
             out[i, o + p + m] = work[uo + p + m]
     o += 2 * p
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
+    if forcing:
         for l in range(n):
             out[i, o + l] = pf[fa0 + l] * sw
     else:
@@ -1151,7 +1159,6 @@ def _observe(i, k, hist, sig, so, pi, pf, noise, no, out, work, uo, sw, truth, t
     o += U
     out[i, o] = 0.0
     diverged = 0.0
-    bound = pf[sc + 3]
     for l in range(n):
         v = hist[b, i, H_X, l]
         if not (abs(v) <= bound):
@@ -1195,14 +1202,12 @@ def _residual_entries(pi, pf, G, GI, go, gio):
 
 
 @_hot_inline
-def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, go, GI, gio):
+def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, GI, rc):
     """F at work[fo:] and A0 at work[ao:] of the residual for sub-env i from the flat entry
-    list (`_residual_entries`): the sum `_env_residual_rhs` computes, in the same order."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
-    resf, resi = _residual_entry_offsets(pi)
+    list (`_residual_entries`): the sum `_env_residual_rhs` computes, in the same order; rc
+    is `_residual_constants`."""
+    n = rc[0]
+    (sx_o, w_o, past_o, sw_o, mode_o, a_o, b_o, resf, resi, forcing, fa0) = rc[17:]
     span = 7 + 2 * n
     for j in range(n):
         work[fo + j] = 0.0
@@ -1232,41 +1237,57 @@ def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, go, G
                 work[fo + j] += val * _shared_delayed(
                     hist, i, col, mode, int(work[o + 1]), int(work[o + 2]), work[o + 3],
                     work[o + 4], work[o + 5], work[o + 6], work, o + 7, o + 3)
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
+    if forcing:
         sw = G[sw_o]
         for j in range(n):
             work[fo + j] += pf[fa0 + j] * sw
 
 
 @_hot_inline
+def _residual_constants(pi, pf, go, gio):
+    """What `_observe_residual` and `_env_residual_entries` read of the scenario and of the
+    shared layout (slot go, gio), read once per batch."""
+    n = _dim(pi, D_N)
+    p = _dim(pi, D_P)
+    U = _dim(pi, D_U)
+    P = _dim(pi, D_P_)
+    T = _dim(pi, D_T)
+    pvr, _, _, _, xsr, _, _, _, fr, _, ownr, rhsr = _row_layout(n, p, P, T)
+    sc = _fseg(pi, FS_SCAL)
+    (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    resf, resi = _residual_entry_offsets(pi)
+    truth0 = 1 + 3 * n + 2 * p
+    return (n, p, U, P, p == 0 and _dim(pi, D_Q) == 0, _dim(pi, D_M), pf[sc], pf[sc + 6],
+            _fseg(pi, FS_INV_RANGE), pvr, xsr, fr, ownr, rhsr, truth0, truth0 + U,
+            truth0 + U + n, sx_o, w_o, past_o, sw_o, mode_o, a_o, b_o, resf, resi,
+            _dim(pi, D_FORC) == 1, _fseg(pi, FS_FAMP))
+
+
+@_hot_inline
 def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac0, pv, pvs, GI,
-                      go, gio):
+                      go, gio, rc):
     """The diagnostics in out[i] of the estimate th[tho:tho+U] held over the last step: the
     residual at grid point k, the error and the reward (after `_observe`).
 
     pv[pvs:pvs+P] are the true parameter values at t_k (`param_values_at`), copied into the
     row's pv slot and th substituted in them (with an input or kernels; otherwise the flat
     entry list of `_residual_entries` is used). pv is also the G of the lookups shared at t_k
-    (slot go, gio of `_shared_lookups`, s_ref = t + 1)."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    P = _dim(pi, D_P_)
-    pvo, _, _, _, xso, _, _, _, fo, _, owno, rhso = _row_layout(n, p, P, _dim(pi, D_T))
+    (slot go, gio of `_shared_lookups`, s_ref = t + 1); rc is `_residual_constants`."""
+    (n, p, U, P, flat, M, dt, dt_per_u, inv_range0, pvo, xso, fo, owno, rhso, truth0, res0,
+     err0) = rc[:17]
     pvo += base
     xso += base
     fo += base
     rhso += base
-    sc = _fseg(pi, FS_SCAL)
-    t = k * pf[sc]
-    b = k & (_dim(pi, D_M) - 1)
+    t = k * dt
+    b = k & (M - 1)
     # residual: Delta(t, theta) = x'(t) - f(t, x, theta)          (32), Remark 1
     for l in range(n):
         work[xso + l] = hist[b, i, H_X, l]
-    if p == 0 and _dim(pi, D_Q) == 0:
+    if flat:
         _env_residual_entries(i, hist, pi, pf, th, tho, work, rhso, rhso + n, base + owno, pv,
-                              go, GI, gio)
+                              GI, rc)
     else:
         for c in range(P):
             work[pvo + c] = pv[pvs + c]
@@ -1274,19 +1295,15 @@ def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac
         _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
                           rhso + n + n * n, pv, go, GI, gio, jac0, base + owno)
     _affine_apply(work, rhso, rhso + n, n, xso, fo)
-    truth0 = 1 + 3 * n + 2 * p
-    res0 = truth0 + U
-    err0 = res0 + n
     for l in range(n):
         out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
-    inv_range0 = _fseg(pi, FS_INV_RANGE)
     total = 0.0
     for c in range(U):
         e = abs(th[tho + c] - out[i, truth0 + c])
         out[i, err0 + c] = e
         total += e * pf[inv_range0 + c]
     # reward: minus the normalised absolute error, integrated: the return is -IAE
-    out[i, err0 + U] = -pf[sc + 6] * total  # dt / U (0 without unknowns)
+    out[i, err0 + U] = -dt_per_u * total  # dt / U (0 without unknowns)
 
 
 @_jit
@@ -1333,7 +1350,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
             fw0 = _fseg(pi, FS_FW)
             forcing = math.sin(pf[fw0] * 0.0 + pf[fw0 + 1])  # at t = 0, as the steps compute it
         _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, work, uo,
-                 forcing, work, rhso)
+                 forcing, work, rhso, _observe_constants(pi, pf))
     return out
 
 
@@ -1500,18 +1517,23 @@ def _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11, G, past, sx):
 
 
 @_hot_inline
-def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo, wo, jac0):
+def _rhs_constants(pi, go, gio):
+    """What `_env_rhs` reads of the scenario and of the slot go, gio, read once per phase."""
+    n = _dim(pi, D_N)
+    T = _dim(pi, D_T)
+    return ((n, _dim(pi, D_P), T, _dim(pi, D_Q) > 0, _dim(pi, D_FORC) == 1,
+             _fseg(pi, FS_FAMP), _iseg(pi, IS_EOFF), _iseg(pi, IS_ECOL), _iseg(pi, IS_EISB))
+            + _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio))
+
+
+@_hot_inline
+def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, sro, GI, work, fo, wo, jac0, pvo, ec):
     """F = work[fo:fo+n] of the affine right-hand side at time t for sub-env i at grid point
     k, from the shared lookups of that time (`_shared_lookups`): the sum of the model's terms
-    over its own history and input, in the order `plant_rhs` sums them (A0 is shared)."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    T = _dim(pi, D_T)
-    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o,
-     xent_o) = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
-    eoff0 = _iseg(pi, IS_EOFF)
-    ecol0 = _iseg(pi, IS_ECOL)
-    eisb0 = _iseg(pi, IS_EISB)
+    over its own history and input, in the order `plant_rhs` sums them (A0 is shared); ec
+    is `_rhs_constants` of the slot."""
+    (n, p, T, kernels, forcing, fa0, eoff0, ecol0, eisb0, s_o, sx_o, w_o, past_o, val_o, a0_o,
+     sw_o, mode_o, a_o, b_o, hasb_o, xval_o, xent_o) = ec
     ud = wo + 2 * n
     for j in range(n):
         if p == 0:  # no input: the flat list of delayed-state entries
@@ -1550,26 +1572,23 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, pvo, sro, go, GI, gio, work, fo,
             work[fo + j] += G[xval_o + q] * _shared_delayed(
                 hist, i, col, GI[mode_o + r], GI[a_o + r], GI[b_o + r], G[w], G[w + 1],
                 G[w + 2], G[w + 3], G, past_o + 2 * n * r, sx_o + r)
-    if _dim(pi, D_Q) > 0:
+    if kernels:
         _kernels_rhs(t, hist, i, k, sig, so, pi, pf, G, pvo, G, 0, False, work, fo, jac0,
                      False, work, wo + 2 * (n + p))
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
+    if forcing:
         sw = G[sw_o]
         for j in range(n):
             work[fo + j] += pf[fa0 + j] * sw
 
 
 @_hot_inline
-def _own_lookup(t, k, d, pi, pf, work, o):
+def _own_lookup(t, k, d, pi, pf, work, o, lc):
     """How sub-env x(t - d) is found, for a delay d of its own (an estimate), right limits
     (s_ref = t + 1): work[o] the mode (`_shared_lookups`' modes), work[o+1:o+3] the Hermite
     interval's ring slots, work[o+3:o+7] its weights (work[o+3] the clamped s at k = 0),
-    work[o+7:o+7+2n] the initial function's values; as `history_value_at` decides."""
-    n = _dim(pi, D_N)
-    M = _dim(pi, D_M)
-    sc = _fseg(pi, FS_SCAL)
-    dt, tol = pf[sc], pf[sc + 1]
+    work[o+7:o+7+2n] the initial function's values; as `history_value_at` decides. lc:
+    (M, dt, tol, 1/dt, tol/dt) of the scenario."""
+    M, dt, tol, inv_dt, tol_u = lc
     s = t - d
     s_ref = t + 1.0
     if d <= 0.0:
@@ -1584,7 +1603,7 @@ def _own_lookup(t, k, d, pi, pf, work, o):
             work[o + 3] = sx
         else:
             work[o] = _L_HERMITE
-            jj, tau = _hermite_interval(k, sx, s_ref, pf[sc + 4], pf[sc + 5], M)
+            jj, tau = _hermite_interval(k, sx, s_ref, inv_dt, tol_u, M)
             work[o + 1] = jj & (M - 1)
             work[o + 2] = (jj + 1) & (M - 1)
             t2 = tau * tau
@@ -1705,6 +1724,7 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
     step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
     if method == 0:
         _shared_lookups(tn + 0.5 * dt, k, pi, pf, G, pvo, sro, go_mid, GI, gio_mid)
+    ec = _rhs_constants(pi, go_mid, gio_mid)
     for i in range(lo, hi):
         if gid[i] != g:
             continue
@@ -1716,8 +1736,8 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
             # classical RK4 on the dense history
             fo = base + rhsr
             xso = base + xsr
-            _env_rhs(tn + 0.5 * dt, i, k, hist, sigs, i * sw, pi, pf, G, pvo, sro, go_mid, GI,
-                     gio_mid, work, fo, base + wr, jac0)
+            _env_rhs(tn + 0.5 * dt, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo,
+                     base + wr, jac0, pvo, ec)
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + l]
             _shared_apply(work, fo, G, a0_mid, n, xso, k1 + n)
@@ -1735,6 +1755,7 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
                                                                                         k)
     param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
     _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
+    ec = _rhs_constants(pi, go_end, gio_end)
     for i in range(lo, hi):
         if gid[i] != g:
             continue
@@ -1743,8 +1764,8 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
         fo = base + rhsr
         xso = base + xsr
         x1 = base + x1r
-        _env_rhs(tn + dt, i, k, hist, sigs, i * sw, pi, pf, G, pvo, sro, go_end, GI, gio_end,
-                 work, fo, base + wr, jac0)
+        _env_rhs(tn + dt, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo, base + wr,
+                 jac0, pvo, ec)
         if method == 0:
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + dt * work[k1 + 2 * n + l]
@@ -1767,6 +1788,7 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
      a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
                                                                                         k)
+    M = _dim(pi, D_M)
     jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
     two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
     for i in range(lo, hi):
@@ -1788,7 +1810,7 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
         else:
             for l in range(n):
                 work[dxr + l] = work[dxl + l]
-        _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxr, pi, pf)
+        _history_push_sized(hist, i, k + 1, work, x1, work, dxl, work, dxr, n, M, dt)
         kstep[i] = k + 1
 
 
@@ -1810,6 +1832,8 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
     eoff0 = _iseg(pi, IS_EOFF)
     p2c0 = _iseg(pi, IS_P2COL)
     span = 7 + 2 * n
+    sc = _fseg(pi, FS_SCAL)
+    lc = (_dim(pi, D_M), dt, pf[sc + 1], pf[sc + 4], pf[sc + 5])
     for r in range(_dim(pi, D_T) * n):
         didx = pi[tdidx0 + r]
         if pi[eoff0 + r] == pi[eoff0 + r + 1] or didx < 0 or pi[p2c0 + didx] < 0:
@@ -1817,7 +1841,8 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
         c = pi[p2c0 + didx]
         for i in range(lo, hi):
             if gid[i] == g:
-                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span)
+                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span,
+                            lc)
     if p == 0 and _dim(pi, D_Q) == 0:
         _residual_entries(pi, pf, G, GI, go_obs, gio_obs)
     truth_o = _shared_layout(pi)[-2] - max(U, 1)
@@ -1827,14 +1852,16 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
     nrow = 2 * n
     noise_row = ((k + 1) % block) * nrow
     uor = _row_layout(n, p, _dim(pi, D_P_), _dim(pi, D_T))[9]
+    oc = _observe_constants(pi, pf)
+    rc = _residual_constants(pi, pf, go_obs, gio_obs)
     for i in range(lo, hi):
         if gid[i] != g:
             continue
         _observe(i, k + 1, hist, sigs, i * sw, pi, pf, noise, i * block * nrow + noise_row, out,
-                 work, i * row + uor, G[sw_obs], G, truth_o)
+                 work, i * row + uor, G[sw_obs], G, truth_o, oc)
         if U > 0:
             _observe_residual(i, k + 1, hist, sigs, i * sw, pi, pf, out, theta, i * U, work,
-                              i * row, jac0, G, pvo, GI, go_obs, gio_obs)
+                              i * row, jac0, G, pvo, GI, go_obs, gio_obs, rc)
 
 
 @_hot
