@@ -1,7 +1,8 @@
 """How far the generic batch step is from a kernel written by hand for one scenario.
 
 `DelayIdVectorEnv`'s core reads the scenario's structure (terms, entries, delays, inputs,
-kernels) from packed arrays at every step. This script writes Example 1's step by hand (scalar
+kernels) from packed arrays at every step, computes what the sub-envs at one grid point share
+once, then loops over them (`delay_env.core`, "Batch step"). This script writes Example 1's step by hand (scalar
 state, the two-sided logic left out because the window it times holds no discontinuity), runs
 both from the same state for the same steps, checks that they agree, and prints ns per sub-env
 step of each: the hand kernel is the floor a scenario-specialised core could reach.

@@ -23,6 +23,13 @@ For t <= 0 the initial function is used; x(0) may jump from the past's value.
 the input) takes the side of the step's midpoint delayed time `s_ref`, so steps aligned with a
 discontinuity keep RK4's order (Example 1 at dt | h).
 
+**Batch step.** The sub-envs of a batch share the scenario and, in lockstep, the grid point:
+everything that depends on the time alone (the parameter values, delayed times, Hermite
+intervals and weights, entry values, A0 of the affine right-hand side) is computed once per
+group of sub-envs at the same grid point, then each phase of the step (RK4's midpoint, its end,
+the stored point, the observation) is one short loop over the sub-envs. A single env is a
+group of one: it does the same arithmetic as a sub-env of any batch.
+
 **Layout.** `pack_plant` turns a `Scenario` into an int array `pi` and a float array `pf`;
 ``pi[:NIS]`` holds the offsets of the int segments, ``pi[NIS:NIS+NFS]`` those of the float
 segments (names ``IS_*``, ``FS_*`` below).
