@@ -256,3 +256,38 @@ def test_num_envs_and_render_checked():
         DelayIdVectorEnv(0, "example1")
     with pytest.raises(ValueError):
         DelayIdVectorEnv(2, "example1", render_mode="rgb_array")
+
+
+@pytest.mark.parametrize("name", ["example1", "example2", "example3"])
+def test_sub_envs_at_different_grid_points_step_as_single_plants(name):
+    """The batch step groups sub-envs by grid point (`delay_env.core`, "Batch step"); sub-envs
+    held back for different numbers of steps sit at 7 distinct grid points (more than
+    `core.MAX_GROUPS`, so some are stepped alone) and each still gives, bit for bit, the rows
+    of a plant of its own stepped as often with the same estimates."""
+    from gymnasium.utils import seeding
+
+    from delay_env import core
+    from delay_env.plant import Plant
+
+    sc = load_scenario(name)
+    N = 7
+    assert N > core.MAX_GROUPS
+    batch = Plant(sc, N)
+    batch_rngs = [seeding.np_random(10 + i)[0] for i in range(N)]
+    singles = [Plant(sc, 1) for _ in range(N)]
+    single_rngs = [[seeding.np_random(10 + i)[0]] for i in range(N)]
+    rows = batch.reset(batch_rngs)
+    for i in range(N):
+        np.testing.assert_array_equal(singles[i].reset(single_rngs[i])[0], rows[i])
+    low = np.array([u.low for u in sc.unknowns for _ in range(u.size)])
+    high = np.array([u.high for u in sc.unknowns for _ in range(u.size)])
+    rng = np.random.default_rng(0)
+    for step in range(60):
+        mask = np.arange(N) <= step  # sub-env i starts at step i: 7 grid points apart
+        theta = low + (high - low) * rng.random((N, sc.action_size))
+        rows = batch.step(theta, batch_rngs, mask)
+        assert len(set(batch.kstep[mask].tolist())) == min(step + 1, N)
+        for i in np.flatnonzero(mask):
+            own = singles[i].step(theta[i : i + 1], single_rngs[i])[0]
+            np.testing.assert_array_equal(own, rows[i])
+        assert np.isnan(rows[~mask]).all()
