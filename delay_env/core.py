@@ -1992,7 +1992,7 @@ def batch_outcome(out, stepping, kstep, n_steps):
     return rewards, terminations, truncations, done, first_bad, any_terminated, any_done
 
 
-@_jit
+@nb.njit(cache=True, nogil=True, fastmath=False, inline="always")
 def _checked_output(mask, theta, pi, pf):
     """(out, refused): the (N, width) output rows, uninitialised, and whether an action is
     refused; then out is NaN but for the code columns `_validate` sets."""
@@ -2005,25 +2005,26 @@ def _checked_output(mask, theta, pi, pf):
 
 
 @_jit
-def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G, GI, gid):
+def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G, GI):
     """Advance the sub-envs where mask is true by one dt; theta (N, U) is the estimate each
     holds over the step (checked: finite and within bounds, else nothing is changed).
 
-    method 0: classical RK4; 1: explicit Euler. G, GI are scratch of `shared_sizes` (float,
-    int64), gid (N,) int64. Returns the (N, width) output rows (NaN where mask is false)."""
+    method 0: classical RK4; 1: explicit Euler. G, GI are scratch of `shared_sizes` (float;
+    int64, followed by N ints for the sub-envs' groups). Returns the (N, width) output rows
+    (NaN where mask is false)."""
     out, refused = _checked_output(mask, theta, pi, pf)
     if refused:
         return out
     jac0 = np.empty((1, 1))
-    _step_batch(0, mask.shape[0], mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1),
-                sigs.shape[1], pi, pf, noise.reshape(-1), noise.shape[1], method,
-                work_all.reshape(-1), work_all.shape[1], out, jac0, gid, G, GI)
+    N = mask.shape[0]
+    _step_batch(0, N, mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1), sigs.shape[1], pi,
+                pf, noise.reshape(-1), noise.shape[1], method, work_all.reshape(-1),
+                work_all.shape[1], out, jac0, GI[GI.shape[0] - N:], G, GI)
     return out
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
-def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G0, GI0,
-                       gid):
+def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G0, GI0):
     """`step_envs` with the sub-envs spread over the cores (large batches); it allocates its
     own scratch per block (G0 and GI0 are not used)."""
     N = mask.shape[0]
@@ -2040,6 +2041,7 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
     floats, ints = shared_sizes(pi)
     G = np.empty((chunks, floats))
     GI = np.zeros((chunks, ints), dtype=np.int64)
+    gid = np.empty(N, dtype=np.int64)
     for c in nb.prange(chunks):
         _step_batch(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
                     flat_sigs, sigs.shape[1], pi, pf, flat_noise, noise.shape[1], method, work,

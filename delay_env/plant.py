@@ -102,7 +102,7 @@ class Plant:
         self._all = np.ones(N, dtype=bool)
         self._step = core.step_envs_parallel if parallel else core.step_envs
         floats, ints = core.shared_sizes(self.pi)
-        self._shared = np.empty(floats), np.zeros(ints, dtype=np.int64), np.empty(N, dtype=np.int64)
+        self._shared = np.empty(floats), np.zeros(ints + N, dtype=np.int64)  # + the groups of N
 
     # -- episode control -----------------------------------------------------------------
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
