@@ -1481,7 +1481,7 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
             GI[mode_o + r] = _L_PAST
             _past_value(min(s, 0.0), pi, pf, G, past_o + 2 * n * r)
         else:
-            sx = s if s >= 0.0 else 0.0
+            sx = max(s, 0.0)
             G[sx_o + r] = sx
             if k == 0:
                 GI[mode_o + r] = _L_K0
@@ -1604,7 +1604,7 @@ def _own_lookup(t, k, d, pi, pf, work, o, lc):
         work[o] = _L_PAST
         _past_value(min(s, 0.0), pi, pf, work, o + 7)
     else:
-        sx = s if s >= 0.0 else 0.0
+        sx = max(s, 0.0)
         if k == 0:
             work[o] = _L_K0
             work[o + 3] = sx
@@ -1725,8 +1725,8 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
     """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
     midpoint, the lookups there, RK4's k1, k2 and k3."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
-                                                                                        k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
+     ownr) = _group_offsets(pi, pf, k)
     param_values_at(tn + 0.5 * dt, pi, pf, theta, 0, False, G, pvo)
     step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
     if method == 0:
@@ -1758,8 +1758,8 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
                GI):
     """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
-                                                                                        k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
+     ownr) = _group_offsets(pi, pf, k)
     param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
     _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
     ec = _rhs_constants(pi, go_end, gio_end)
@@ -1793,8 +1793,8 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
     """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
     new grid point stored."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
-                                                                                        k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
+     ownr) = _group_offsets(pi, pf, k)
     M = _dim(pi, D_M)
     jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
     two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
@@ -1827,8 +1827,8 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
     """Phase 4: the observations at t_k+1 = (k + 1) dt; G[pvo:] holds the true parameter
     values there (from phase 2)."""
     (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr, ownr) = _group_offsets(pi, pf,
-                                                                                        k)
+     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
+     ownr) = _group_offsets(pi, pf, k)
     U = _dim(pi, D_U)
     t = (k + 1) * dt
     for r in range(max(_dim(pi, D_T) * n, 1)):
