@@ -256,13 +256,15 @@ class _RowTemplate:
         self.value_slots = [rows[f"c{index}_values"] if width else None for index, (_, width) in enumerate(channels)]
         self.channel_ids = [channel_id for channel_id, _ in channels]
         self.lock = threading.Lock()
-        self._index: np.ndarray | None = None
+        self._indexes: dict[int, np.ndarray] = {}
 
     def message_indexes(self, count: int) -> np.ndarray:
         """The message index records of a block of ``count`` steps, one per channel, with every
-        field but the log times filled in (kept for the next block of the same length)."""
-        index = self._index
-        if index is None or index["pairs"].shape[1] != count:
+        field but the log times filled in (those of the last two lengths are kept: full blocks
+        and an episode's last, shorter one)."""
+        indexes = self._indexes
+        index = indexes.pop(count, None)  # put back last: most recently used
+        if index is None:
             index_dtype = np.dtype(
                 [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("pairs_length", "<u4"), ("pairs", "<u8", (count, 2))]
             )
@@ -273,7 +275,9 @@ class _RowTemplate:
             index["pairs_length"] = 16 * count
             row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(self.rows.dtype.itemsize)
             index["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self.record_offsets, np.uint64)[:, None]
-            self._index = index
+            while len(indexes) > 1:
+                del indexes[next(iter(indexes))]
+        indexes[count] = index
         return index
 
 
