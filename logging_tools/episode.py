@@ -2,8 +2,7 @@
 
 The format is recognised from the file's first bytes, not its name. A file that its writer never
 finished (a killed process) is refused unless ``allow_incomplete=True``; ``delay-logs recover``
-turns it into a finished file. A file that a logger of this process is still finishing in the
-background (an episode's ``.rrd``) is read once it is finished.
+turns it into a finished file.
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from . import background
 from .columns import RawColumns
 from .errors import IncompleteLogError, LogFileNotFoundError, LoggingError, NotALogFileError
 from .mcap_format import MCAP_MAGIC, read_mcap_columns
@@ -69,7 +67,6 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         When it is neither format.
     """
     file_path = Path(path)
-    background.wait_for_file(file_path)  # an .rrd this process is still finishing
     if not file_path.exists():
         raise LogFileNotFoundError(f"no such file: {file_path}")
     if file_path.is_dir():

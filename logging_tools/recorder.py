@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from . import background
 from .errors import LoggingError
 from .files import claim_episode_files
 from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
@@ -58,26 +57,10 @@ class EpisodeRecorder:
         Replace existing files of the same name.
     flush_every : int
         Largest block of steps that will be written at once.
-    background : bool, default False
-        Open and finish the ``.rrd`` on the background thread (see
-        :class:`~logging_tools.rerun_adapter.RrdEpisodeWriter`): :meth:`finish` then returns
-        before the ``.rrd`` is finished and :attr:`finishing` tells when it is.
-
-    Attributes
-    ----------
-    finishing : FinishingFile or None
-        After :meth:`finish` with ``background``: the ``.rrd`` being finished.
     """
 
     def __init__(
-        self,
-        directory: Path,
-        stem: str,
-        formats: tuple[str, ...],
-        *,
-        overwrite: bool,
-        flush_every: int,
-        background: bool = False,
+        self, directory: Path, stem: str, formats: tuple[str, ...], *, overwrite: bool, flush_every: int
     ) -> None:
         claimed = claim_episode_files(directory, stem, formats, overwrite=overwrite)
         self.paths: dict[str, Path] = {name: path for name, (path, _) in claimed.items()}
@@ -85,8 +68,6 @@ class EpisodeRecorder:
         self._writers: list[Any] = []
         self._begun = False
         self._finished = False
-        self._background = bool(background)
-        self.finishing: FinishingFile | None = None
         handed_over: set[str] = set()
         try:
             for file_format, (path, descriptor) in claimed.items():
@@ -96,9 +77,7 @@ class EpisodeRecorder:
                     # From the full path: the same file gets the same id, two files never share
                     # one (the viewer would merge them into one recording).
                     recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, path.resolve().as_uri()))
-                    self._writers.append(
-                        RrdEpisodeWriter(path, recording_id=recording_id, recording_name=self.stem, background=background)
-                    )
+                    self._writers.append(RrdEpisodeWriter(path, recording_id=recording_id, recording_name=self.stem))
                 else:
                     stream = os.fdopen(descriptor, "wb", buffering=1 << 20)
                     self._writers.append(McapEpisodeWriter(stream, path, capacity=flush_every))
@@ -148,28 +127,13 @@ class EpisodeRecorder:
             Block until the ``.rrd`` has them too; False when :meth:`finish` follows at once
             (it flushes anyway).
         """
-        if not len(time):
-            return
-        # rerun reads the arrays it is sent in place until it has written them: without a wait,
-        # a finish in the background lets that happen after the caller has reused its buffers.
-        copy = not wait and self._background
-        for writer in self._writers:
-            try:
-                if isinstance(writer, RrdEpisodeWriter):
-                    writer.write_block(time, steps, columns, copy=copy)
-                else:
-                    writer.write_block(time, steps, columns)
-            except Exception as error:
-                raise LoggingError(f"cannot write {writer.path}: {error}") from error
-        if wait:
-            self._call("wait")
+        if len(time):
+            self._call("write_block", time, steps, columns)
+            if wait:
+                self._call("wait")
 
     def finish(self, meta: Mapping[str, Any], end: Mapping[str, Any]) -> None:
         """Write the end-of-episode metadata and close every file. Idempotent.
-
-        With ``background``, the ``.rrd`` is finished on the background thread: :attr:`finishing`
-        is set (before any error of the other files is raised); its ``result()`` raises the
-        errors of that file.
 
         Parameters
         ----------
@@ -193,9 +157,7 @@ class EpisodeRecorder:
         # The .rrd last: rerun writes what it was sent on its own threads meanwhile.
         for writer in reversed(self._writers):
             try:
-                job = writer.finish()
-                if job is not None:
-                    self.finishing = FinishingFile(writer.path, job)
+                writer.finish()
             except Exception as error:
                 errors.append((writer.path, error))
         if errors:
@@ -208,35 +170,3 @@ class EpisodeRecorder:
                 getattr(writer, method)(*arguments)
             except Exception as error:
                 raise LoggingError(f"cannot write {writer.path}: {error}") from error
-
-
-class FinishingFile:
-    """A file being finished on the background thread.
-
-    Attributes
-    ----------
-    path : pathlib.Path
-    """
-
-    def __init__(self, path: Path, job: background.Job) -> None:
-        self.path = path
-        self._job = job
-
-    @property
-    def done(self) -> bool:
-        """Whether the file is finished (or failed to be)."""
-        return self._job.done
-
-    def result(self) -> None:
-        """Wait until the file is finished.
-
-        Raises
-        ------
-        LoggingError
-            Naming the file, when finishing it (or an earlier background step of it) failed.
-        """
-        job = self._job
-        job.wait()
-        if job.error is not None:
-            job.reported = True
-            raise LoggingError(f"cannot finish {self.path}: {job.error}") from job.error

@@ -22,7 +22,6 @@ Layout of an episode ``.rrd``:
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import os
@@ -43,7 +42,6 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from . import background as background_jobs
 from .columns import RawColumns, align_series, seconds_to_nanoseconds
 from .mcap_format import meta_from_metadata_records
 from .series import TIME_SERIES, SeriesSpec
@@ -82,19 +80,6 @@ PALETTE = (
 )
 
 
-def _arrow_owned_copy(values: np.ndarray, arrow_type: pa.DataType) -> pa.Array:
-    """A copy of the 1-D array ``values`` as an arrow array of ``arrow_type``, in arrow's memory.
-
-    ``pa.array`` of a numpy array wraps the numpy memory, and freeing that takes the GIL: rerun
-    frees what it was sent on its own threads once written, which, while the caller computes,
-    makes the caller hand over the GIL (every few milliseconds, for each array). Arrow frees its
-    own memory without the GIL.
-    """
-    buffer = pa.allocate_buffer(values.nbytes)
-    np.frombuffer(buffer, values.dtype)[:] = values
-    return pa.Array.from_buffers(arrow_type, len(values), [None, buffer])
-
-
 class _DurationColumn:
     """A ``TimeColumnLike`` of nanosecond durations, built without rerun's slow conversion.
 
@@ -102,12 +87,9 @@ class _DurationColumn:
     pyarrow's timedelta conversion; casting an int64 array costs microseconds.
     """
 
-    def __init__(self, timeline: str, nanoseconds: np.ndarray, *, copy: bool = False) -> None:
+    def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
         self._timeline = timeline
-        if copy:
-            self._times = _arrow_owned_copy(nanoseconds, pa.duration("ns"))
-        else:
-            self._times = pa.array(nanoseconds, pa.int64()).cast(pa.duration("ns"))
+        self._times = pa.array(nanoseconds, pa.int64()).cast(pa.duration("ns"))
 
     def timeline_name(self) -> str:
         return self._timeline
@@ -121,13 +103,6 @@ def entity_path(series_name: str) -> str:
     return "/" + series_name
 
 
-#: Held around rerun's calls that take its registry of recordings (making a stream, the sweep).
-#: rerun-sdk 0.41 waits for that lock holding the GIL, while the sweep holds it and waits for
-#: sink threads that need the GIL to free numpy-backed buffers: two such calls on two threads
-#: deadlock. Waiting for this lock releases the GIL.
-_registry_lock = threading.Lock()
-
-
 class _RecordingThreads:
     """Frees the native threads of finished recordings.
 
@@ -139,32 +114,24 @@ class _RecordingThreads:
 
     open = 0
     finished_since_sweep = 0
-    _lock = threading.Lock()  # recordings are opened and finished on two threads
 
     @classmethod
     def opened(cls) -> None:
-        with cls._lock:
-            cls.open += 1
+        cls.open += 1
 
     @classmethod
     def finished(cls) -> None:
-        with cls._lock:
-            cls.open -= 1
-            cls.finished_since_sweep += 1
-            due = cls.finished_since_sweep >= max(8, cls.open // 4)
-            if due:
-                cls.finished_since_sweep = 0
-        if due:
+        cls.open -= 1
+        cls.finished_since_sweep += 1
+        if cls.finished_since_sweep >= max(8, cls.open // 4):
             cls.sweep()
 
     @classmethod
     def sweep(cls) -> None:
-        with cls._lock:
-            cls.finished_since_sweep = 0
+        cls.finished_since_sweep = 0
         cleanup = getattr(rr.bindings, "flush_and_cleanup_orphaned_recordings", None)
         if cleanup is not None:
-            with _registry_lock:
-                cleanup()
+            cleanup()
 
 
 class _LoggedMessages:
@@ -215,11 +182,11 @@ class _CachedBlueprint:
 
         self._messages = _LoggedMessages()
         blueprint.to_blueprint()._log_to_stream(self._messages)
-        with _registry_lock:
-            native = rr.bindings.new_blueprint(
+        self._stream = RecordingStream._from_native(
+            rr.bindings.new_blueprint(
                 application_id=APPLICATION_ID, make_default=False, make_thread_default=False, default_enabled=True
             )
-        self._stream = RecordingStream._from_native(native)
+        )
         self._lock = threading.Lock()
         _RecordingThreads.opened()
 
@@ -275,8 +242,7 @@ def _send_blueprint(recording: rr.RecordingStream, layout: Sequence[SeriesSpec],
     try:
         cached = _cached_blueprint(layout, meta)
     except (AttributeError, ImportError, TypeError):
-        with _registry_lock:  # makes a stream
-            recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
+        recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
         return
     cached.send(recording)
 
@@ -308,14 +274,10 @@ def _list_offsets(count: int, width: int) -> pa.Array:
     return pa.array(np.arange(count + 1, dtype=np.int32) * np.int32(width), pa.int32())
 
 
-def _scalars_column(values: np.ndarray, *, copy: bool = False) -> pa.Array:
-    """Values of shape (k, width) as the arrow array ``Scalars.columns`` makes: k lists of width.
-
-    Without ``copy`` a C-contiguous ``values`` is not copied: rerun reads it in place.
-    """
+def _scalars_column(values: np.ndarray) -> pa.Array:
+    """Values of shape (k, width) as the arrow array ``Scalars.columns`` makes: k lists of width."""
     count, width = values.shape
-    flat = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
-    flat = _arrow_owned_copy(flat, pa.float64()) if copy else pa.array(flat, pa.float64())
+    flat = pa.array(np.ascontiguousarray(values, dtype=np.float64).reshape(-1), pa.float64())
     return pa.ListArray.from_arrays(_list_offsets(count, width), flat)
 
 
@@ -334,94 +296,30 @@ class RrdEpisodeWriter:
         Rerun recording id (derived from the file's path: stable, and unique per file).
     recording_name : str
         Name shown in the viewer's recording list.
-    background : bool, default False
-        Open the file (rerun's ``save``) and finish it (``disconnect``) on the thread of
-        :mod:`logging_tools.background` instead of making the caller wait for rerun's threads
-        (one to two milliseconds each). Everything else runs on the caller's thread; what is
-        sent before the file is open, rerun keeps in memory and writes first. :meth:`wait`
-        first waits for the file to be open and raises the error of opening it, if any;
-        :meth:`finish` returns the job that finishes the file (its ``error`` is the first error
-        of either job).
     """
 
-    def __init__(self, path: Path, *, recording_id: str, recording_name: str, background: bool = False) -> None:
+    def __init__(self, path: Path, *, recording_id: str, recording_name: str) -> None:
         self.path = Path(path)
-        self._background = bool(background)
-        self._job: background_jobs.Job | None = None  # this writer's last job
-        self._error: BaseException | None = None  # the first error of a job
+        self._recording = rr.RecordingStream(
+            APPLICATION_ID,
+            recording_id=recording_id,
+            make_default=False,
+            make_thread_default=False,
+            send_properties=False,  # the default properties carry a wall-clock start time
+            batcher_config=rr.ChunkBatcherConfig.NEVER(),  # our columns are already batched
+        )
+        self._recording.save(str(self.path))
+        self._recording.send_recording_name(recording_name)
         self._closed = False
         self._send_time = True
-        with _registry_lock:
-            self._recording: rr.RecordingStream | None = rr.RecordingStream(
-                APPLICATION_ID,
-                recording_id=recording_id,
-                make_default=False,
-                make_thread_default=False,
-                send_properties=False,  # the default properties carry a wall-clock start time
-                batcher_config=rr.ChunkBatcherConfig.NEVER(),  # our columns are already batched
-            )
         _RecordingThreads.opened()
-        # Until the file sink is set, rerun keeps what is sent in memory and then passes it on.
-        # In the background the file is opened after begin(): both at once slow each other down.
-        self._recording_name: str | None = recording_name
-        if not self._background:
-            try:
-                self._open_file()
-            except BaseException:
-                self._closed = True
-                with contextlib.suppress(Exception):  # the error opening the file is the one raised
-                    self._finish_now()
-                raise
-
-    def _open_file(self) -> None:
-        """Open the file (now or in the background), unless done already."""
-        name, self._recording_name = self._recording_name, None
-        if name is not None:
-            self._later(self._open, self._recording, name)
-
-    def _open(self, recording: rr.RecordingStream, recording_name: str) -> None:
-        recording.save(str(self.path))
-        recording.send_recording_name(recording_name)
-
-    def _later(self, function: Any, *arguments: Any, finishing: bool = False) -> background_jobs.Job | None:
-        """Run ``function(*arguments)`` now, or on the background thread after this writer's jobs."""
-        if not self._background:
-            function(*arguments)
-            return None
-        self._job = background_jobs.submit(
-            self._guarded, function, arguments, finishing, file=self.path if finishing else None
-        )
-        return self._job
-
-    def _guarded(self, function: Any, arguments: tuple, finishing: bool) -> None:
-        # After a failed job only the finishing one runs (it releases the recording).
-        if self._error is None or finishing:
-            try:
-                function(*arguments)
-            except BaseException as error:  # noqa: BLE001 - raised by this writer's next call
-                if self._error is None:
-                    self._error = error
-        if finishing and self._error is not None:
-            raise self._error
-
-    def _settle(self) -> None:
-        """Wait for this writer's jobs; raise the first error of one."""
-        job = self._job
-        if job is not None:
-            job.wait()
-            self._job = None
-        if self._error is not None:
-            raise self._error
 
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
         self._send_time = meta.get("time_source") != "obs/t"
-        # On the caller's thread even with ``background``: a job sending many messages would
-        # wait for the GIL after each one while the caller steps (see logging_tools.background).
         _series_lines(tuple(layout)).replay(self._recording)
         self.write_meta(meta)
         _send_blueprint(self._recording, layout, meta)
-        self._open_file()
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Log (or replace) the static metadata document and its JSON form."""
@@ -433,12 +331,7 @@ class RrdEpisodeWriter:
         )
 
     def write_block(
-        self,
-        time: np.ndarray,
-        steps: np.ndarray,
-        columns: Sequence[tuple[str, np.ndarray]],
-        *,
-        copy: bool = False,
+        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
     ) -> None:
         """Send ``k`` steps of every series as columns and start writing them to the file.
 
@@ -454,58 +347,35 @@ class RrdEpisodeWriter:
             Step indices.
         columns : sequence of (str, numpy.ndarray of shape (k, width))
             Series name and values.
-        copy : bool, default False
-            Send copies in arrow's own memory (see :func:`_arrow_owned_copy`). Without it rerun
-            reads C-contiguous arrays in place: they must not change until :meth:`wait` has
-            returned or the file is finished; with it the caller may reuse them at once, as
-            before a finish in the background.
         """
-        sim_time = _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time), copy=copy)
+        sim_time = _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time))
         step = rr.TimeColumn(STEP_TIMELINE, sequence=steps)
         indexes = [sim_time, step]
-        step_times = _arrow_owned_copy(steps.astype(np.int64), pa.int64()) if copy else step.as_arrow_array()
-        timelines = {SIM_TIME_TIMELINE: sim_time.as_arrow_array(), STEP_TIMELINE: step_times}
+        timelines = {SIM_TIME_TIMELINE: sim_time.as_arrow_array(), STEP_TIMELINE: step.as_arrow_array()}
         series = [(TIME_SERIES, time.reshape(-1, 1))] if self._send_time else []
         series += columns
         native = self._recording.to_native()
         for name, values in series:
             if values.size <= _MAX_DIRECT_COLUMN_VALUES:
                 # What send_columns(Scalars.columns(...)) sends, without its per-call conversions.
-                components = {_scalars_descriptor(): _scalars_column(values, copy=copy)}
+                components = {_scalars_descriptor(): _scalars_column(values)}
                 rr.bindings.send_arrow_chunk(entity_path(name), timelines=timelines, components=components, recording=native)
             else:
-                scalars = rr.Scalars.columns(scalars=np.array(values) if copy else values)
-                self._recording.send_columns(entity_path(name), indexes=indexes, columns=scalars)
+                self._recording.send_columns(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
 
     def wait(self) -> None:
         """Block until everything sent so far is written to the file."""
-        self._open_file()
-        self._settle()
         self._recording.flush()
 
-    def finish(self) -> background_jobs.Job | None:
-        """Flush everything and close the file (writes Rerun's footer). Idempotent.
-
-        Returns
-        -------
-        logging_tools.background.Job or None
-            With ``background``, the job that finishes the file (``None`` on a second call).
-        """
+    def finish(self) -> None:
+        """Flush everything and close the file (writes Rerun's footer). Idempotent."""
         if self._closed:
-            return None
-        self._closed = True
-        self._open_file()
-        return self._later(self._finish_now, finishing=True)
-
-    def _finish_now(self) -> None:
-        recording, self._recording = self._recording, None
-        if recording is None:  # never opened
             return
+        self._closed = True
         try:
-            recording.disconnect()  # flushes first, then closes the file sink
+            self._recording.disconnect()  # flushes first, then closes the file sink
         finally:
-            with _registry_lock:
-                del recording  # the last reference: lets the sweep free its threads
+            self._recording = None  # the last reference: lets the sweep free its threads
             _RecordingThreads.finished()
 
 

@@ -8,15 +8,6 @@ array; one copy in all when the env returns every array as a slice of one row, s
 ``close()``, on an exception and at interpreter exit the buffered rows are written as columns to
 every file. Memory is bounded by the buffers whatever the episode's length.
 
-An episode's ``.rrd`` is opened and finished on a background thread (rerun makes both wait a few
-milliseconds for its own threads; see :mod:`logging_tools.background`), so the next episode starts
-at once. Every block of steps is still written, and flushed, before the ``step`` that wrote it
-returns. ``close()``, ``files``, reading a file with :func:`logging_tools.read_episode` in this
-process, the garbage collection of the logger and interpreter exit wait for the files being
-finished. An error finishing one is raised, naming the file, by the logger's next ``reset``, the
-end of a later episode, ``close()`` or ``files``, whichever comes first (and reported at
-interpreter exit if nothing else raised it).
-
 What is logged, per step: simulation time and step index, every observation array
 (``obs/<key>``), the action (``action``: the estimate), the reward and every numeric entry of
 ``info`` (``info/<key>``: truth, residual, error, ...). Per episode: env id and kwargs, the env's
@@ -35,7 +26,6 @@ end) are not series; the last step's numeric info is kept in the metadata (``end
 from __future__ import annotations
 
 import atexit
-import collections
 import functools
 import itertools
 import os
@@ -47,7 +37,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import background
 from .errors import LoggingError
 from .files import check_log_directory
 from .metadata import (
@@ -61,7 +50,7 @@ from .metadata import (
     package_versions,
     unknown_names,
 )
-from .recorder import EpisodeRecorder, FinishingFile, check_formats
+from .recorder import EpisodeRecorder, check_formats
 from .series import TIME_SERIES, SeriesSpec, info_items, is_numeric, layout_to_json, make_spec, observation_items
 
 #: Default number of steps buffered between two writes.
@@ -76,29 +65,11 @@ _LIVE_EPISODE_SETS: weakref.WeakSet[_OpenEpisodes] = weakref.WeakSet()
 
 
 def _close_at_exit() -> None:
-    errors: list[BaseException] = []
     for episodes in list(_LIVE_EPISODE_SETS):
-        try:
-            episodes.close_all("interpreter exit")
-        except BaseException as error:  # noqa: BLE001 - keep closing the others
-            errors.append(error)
-    background.drain()  # the .rrd files of loggers already gone, too
-    errors += [
-        LoggingError(f"cannot finish {job.file}: {job.error}") for job in background.unreported_failures()
-    ]
-    if errors:
-        raise _with_notes(errors)
+        episodes.close_all("interpreter exit")
 
 
 atexit.register(_close_at_exit)
-
-
-def _with_notes(errors: Sequence[BaseException]) -> BaseException:
-    """The first of ``errors``, with a note naming each of the others (none is dropped)."""
-    first = errors[0]
-    for other in errors[1:]:
-        first.add_note(f"also: {type(other).__name__}: {other}")
-    return first
 
 
 #: Largest ``flush_every``: each buffered row also holds a numpy view (about 100 bytes per row
@@ -259,8 +230,7 @@ class _Episode:
 class _OpenEpisodes:
     """What must be finished if the logger is closed, garbage-collected or the process exits.
 
-    Holds the buffers, the open episodes and the ``.rrd`` files still being finished in the
-    background (see :meth:`settle`) but not the wrapper, so a finaliser can run it.
+    Holds the buffers and the open episodes but not the wrapper, so a finaliser can run it.
     """
 
     def __init__(self, num_envs: int | None) -> None:
@@ -272,34 +242,6 @@ class _OpenEpisodes:
         self.time_index: int | None = None  # buffer holding obs/t
         self.dt: float | None = None
         self.reward_index = 0
-        self.finishing: collections.deque[FinishingFile] = collections.deque()
-
-    def settle(self, *, wait: bool) -> None:
-        """Forget the files finished in the background; raise what went wrong with one.
-
-        Parameters
-        ----------
-        wait : bool
-            Wait for every file still being finished (else only look at those done).
-
-        Raises
-        ------
-        LoggingError
-            Naming the file, for the first that failed (the others in notes).
-        """
-        finishing = self.finishing
-        if not finishing:
-            return
-        if wait and background.on_worker_thread():
-            wait = False  # a finaliser run on the worker thread cannot wait for its later jobs
-        errors = []
-        while finishing and (wait or finishing[0].done):
-            try:
-                finishing.popleft().result()
-            except LoggingError as error:
-                errors.append(error)
-        if errors:
-            raise _with_notes(errors)
 
     def time_of(self, rows: slice, env_index: int | None, steps_done: int) -> np.ndarray:
         """Simulation time of the buffered ``rows``, shape (k,)."""
@@ -343,38 +285,18 @@ class _OpenEpisodes:
                 episode.recorder.begin((_TIME_SPEC,), episode.meta)
         finally:
             self.episodes[slot] = None
-            try:
-                episode.finish(reason, **flags)
-            finally:
-                if episode.recorder.finishing is not None:
-                    self.finishing.append(episode.recorder.finishing)
-
-    def close_after(self, error: BaseException, reason: str) -> None:
-        """Finish every open episode after ``error``; an error doing so becomes a note on it."""
-        try:
-            self.close_all(reason)
-        except Exception as close_error:  # noqa: BLE001 - ``error`` is the one raised
-            error.add_note(f"and while finishing the files: {type(close_error).__name__}: {close_error}")
-            for note in getattr(close_error, "__notes__", ()):
-                error.add_note(note)
+            episode.finish(reason, **flags)
 
     def close_all(self, reason: str) -> None:
-        """Finish every open episode (errors are collected and the first one re-raised).
-
-        Waits for the files still being finished in the background, except on a ``reset``.
-        """
-        errors: list[BaseException] = []
+        """Finish every open episode (errors are collected and the first one re-raised)."""
+        first_error: BaseException | None = None
         for index in range(len(self.episodes)):
             try:
                 self.finish(None if self.num_envs is None else index, reason)
             except BaseException as error:  # keep closing the others
-                errors.append(error)
-        try:
-            self.settle(wait=reason != "reset")
-        except LoggingError as error:
-            errors.append(error)
-        if errors:
-            raise _with_notes(errors)
+                first_error = first_error or error
+        if first_error is not None:
+            raise first_error
 
 
 class _LoggerCore:
@@ -400,21 +322,11 @@ class _LoggerCore:
         self._name_override = name
         self._versions = package_versions()
         self._seed: Any = None
-        self._files: list[Path] = []
+        self.files: list[Path] = []
         self._open = _OpenEpisodes(num_envs)
         _LIVE_EPISODE_SETS.add(self._open)
         self._finalizer = weakref.finalize(self, _OpenEpisodes.close_all, self._open, "garbage collected")
         self._finalizer.atexit = False  # _close_at_exit handles the exit, before rerun shuts down
-
-    @property
-    def files(self) -> list[Path]:
-        """Every file this logger has created, in order.
-
-        Waits until those of finished episodes are complete on disk (an ``.rrd`` is finished in
-        the background) and raises :class:`~logging_tools.LoggingError` if one could not be.
-        """
-        self._open.settle(wait=True)
-        return self._files
 
     def _episode_meta(
         self, env: Any, env_metadata: Mapping[str, Any], episode_index: int, env_index: int | None, seed: Any
@@ -442,9 +354,9 @@ class _LoggerCore:
 
     def _open_episode(self, stem: str, meta: dict[str, Any]) -> _Episode:
         recorder = EpisodeRecorder(
-            self.log_dir, stem, self.formats, overwrite=self.overwrite, flush_every=self.flush_every, background=True
+            self.log_dir, stem, self.formats, overwrite=self.overwrite, flush_every=self.flush_every
         )
-        self._files.extend(recorder.paths.values())
+        self.files.extend(recorder.paths.values())
         meta["name"] = recorder.stem
         return _Episode(recorder, meta)
 
@@ -547,10 +459,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
     flush_every : int, default 4096
         Steps buffered between two writes (K), at most :data:`MAX_FLUSH_EVERY`. Memory is K rows
         per series (8 bytes per value plus about 100 per row; series kept in a shared row hold
-        K copies of that row, see ``_share_base_row``), whatever the episode's length, plus a
-        copy of the last block of each ``.rrd`` still being finished (at most
-        :data:`logging_tools.background.MAX_PENDING_JOBS`); a process killed mid-episode loses
-        at most the last K steps.
+        K copies of that row, see ``_share_base_row``), whatever the episode's length; a
+        process killed mid-episode loses at most the last K steps.
     overwrite : bool, default False
         Replace existing files of the same name. Otherwise an existing file is never touched: the
         episode takes the next free suffix (``stem-1.rrd``, ``stem-2.rrd``, ...).
@@ -569,9 +479,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
     the index counts this logger's episodes. They are created at ``reset`` (with ``O_EXCL``, so
     two processes never write the same file) and finished when the episode terminates or is
     truncated, at the next ``reset``, on ``close()``, when ``step`` raises, when the logger is
-    garbage-collected and at interpreter exit. The ``.rrd`` is finished on a background thread:
-    ``close()``, ``files`` and :func:`~logging_tools.read_episode` wait for it (see the module
-    notes for where an error doing so is raised).
+    garbage-collected and at interpreter exit.
 
     Examples
     --------
@@ -632,8 +540,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         """Step the env and buffer the step; write every ``flush_every`` steps and at the end."""
         try:
             result = self.env.step(action)
-        except BaseException as error:
-            self._open.close_after(error, "exception in step")
+        except BaseException:
+            self._open.close_all("exception in step")
             raise
         plan = self._plan
         if plan is None:  # no open episode, or its first step
@@ -729,9 +637,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         name = episode.meta["name"] if episode is not None else "the episode"
         steps = episode.steps_done if episode is not None else 0
         self._plan = None
-        failure = LoggingError(f"step {steps + row + 1} of {name} cannot be logged: {error}")
-        self._open.close_after(failure, "exception in logger")
-        raise failure from error
+        self._open.close_all("exception in logger")
+        raise LoggingError(f"step {steps + row + 1} of {name} cannot be logged: {error}") from error
 
     def _after_step(self, row: int, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
         """Write a full buffer; finish the episode at its end."""
@@ -746,7 +653,6 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             self._plan = None
             open_episodes.finish(None, "episode end", terminated=bool(terminated), truncated=bool(truncated))
             open_episodes.row = 0
-            open_episodes.settle(wait=False)  # errors of earlier episodes' .rrd finished meanwhile
 
     def _begin_single(self, observation: Any, action: Any, reward: Any, info: Mapping[str, Any]) -> None:
         """First step of an episode: describe the series (first episode only), start the files."""
@@ -930,8 +836,8 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
         open_episodes = self._open
         try:
             observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        except BaseException as error:
-            open_episodes.close_after(error, "exception in step")
+        except BaseException:
+            open_episodes.close_all("exception in step")
             raise
         row = open_episodes.row
         try:
@@ -952,9 +858,8 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
             for buffer, key in self._info_targets:
                 buffer.rows[row][...] = infos.get(key, np.nan)
         except Exception as error:
-            failure = LoggingError(f"a step of {self.env} cannot be logged: {error}")
-            open_episodes.close_after(failure, "exception in logger")
-            raise failure from error
+            open_episodes.close_all("exception in logger")
+            raise LoggingError(f"a step of {self.env} cannot be logged: {error}") from error
         row += 1
         open_episodes.row = row
         if self._any_resetting:
@@ -987,8 +892,6 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
                     open_episodes.write_rows(env_index, row)
                     episode.first_row = 0
             open_episodes.row = 0
-        if self._any_resetting:
-            open_episodes.settle(wait=False)  # errors of .rrd files finished meanwhile
         return observations, rewards, terminations, truncations, infos
 
     def close(self, **kwargs: Any) -> None:
