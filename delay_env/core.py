@@ -810,13 +810,20 @@ def term_segments(pi):
 
 
 @_hot_inline
+def forcing_factor(t, pi, pf):
+    """sin(omega t + phase): W(t) = amplitude * this (Remark 1); call when the scenario has a
+    forcing."""
+    fw0 = _fseg(pi, FS_FW)
+    return math.sin(pf[fw0] * t + pf[fw0 + 1])
+
+
+@_hot_inline
 def add_forcing(t, pi, pf, f, fo):
     """f[fo:fo+n] += W(t), the known forcing (Remark 1), when the scenario has one."""
     if _dim(pi, D_FORC) == 1:
         n = _dim(pi, D_N)
         fa0 = _fseg(pi, FS_FAMP)
-        fw0 = _fseg(pi, FS_FW)
-        sw = math.sin(pf[fw0] * t + pf[fw0 + 1])
+        sw = forcing_factor(t, pi, pf)
         for j in range(n):
             f[fo + j] += pf[fa0 + j] * sw
 
@@ -908,12 +915,13 @@ def plant_rhs(
 
 
 @_hot_inline
-def _affine_apply(work, fo, ao, n, xo, out):
-    """work[out:out+n] = F + A0 work[xo:xo+n] (F at work[fo:], A0 row-major at work[ao:])."""
+def _affine_apply(work, fo, A, ao, n, xo, out):
+    """work[out:out+n] = F + A0 work[xo:xo+n]: F at work[fo:], A0 (n, n) row-major at A[ao:]
+    (a sub-env's own, or shared by a group in G)."""
     for j in range(n):
         acc = work[fo + j]
         for l in range(n):
-            acc += work[ao + j * n + l] * work[xo + l]
+            acc += A[ao + j * n + l] * work[xo + l]
         work[out + j] = acc
 
 
@@ -1301,7 +1309,7 @@ def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac
         substitute_theta(pi, th, tho, work, pvo)
         _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
                           rhso + n + n * n, pv, go, GI, gio, jac0, base + owno)
-    _affine_apply(work, rhso, rhso + n, n, xso, fo)
+    _affine_apply(work, rhso, work, rhso + n, n, xso, fo)
     for l in range(n):
         out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
     total = 0.0
@@ -1352,10 +1360,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
         history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
         truth_values(pi, pf, work, pvo, work, rhso)
-        forcing = 0.0
-        if _dim(pi, D_FORC) == 1:
-            fw0 = _fseg(pi, FS_FW)
-            forcing = math.sin(pf[fw0] * 0.0 + pf[fw0 + 1])  # at t = 0, as the steps compute it
+        forcing = forcing_factor(0.0, pi, pf) if _dim(pi, D_FORC) == 1 else 0.0
         _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, work, uo,
                  forcing, work, rhso, _observe_constants(pi, pf))
     return out
@@ -1506,8 +1511,7 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
                     count += 1
     GI[xent_o] = count
     if _dim(pi, D_FORC) == 1:
-        fw0 = _fseg(pi, FS_FW)
-        G[sw_o] = math.sin(pf[fw0] * t + pf[fw0 + 1])
+        G[sw_o] = forcing_factor(t, pi, pf)
 
 
 @_hot_inline
@@ -1693,16 +1697,6 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
 
 
 @_hot_inline
-def _shared_apply(work, fo, G, ao, n, xo, out):
-    """work[out:out+n] = F + A0 work[xo:xo+n], F = work[fo:], A0 = G[ao:] (shared)."""
-    for j in range(n):
-        acc = work[fo + j]
-        for l in range(n):
-            acc += G[ao + j * n + l] * work[xo + l]
-        work[out + j] = acc
-
-
-@_hot_inline
 def _group_offsets(pi, pf, k):
     """What the phases of `_step_group` share: sizes, offsets in G, GI and a work row, the
     step's start time and ring slot."""
@@ -1747,10 +1741,10 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
                      base + wr, jac0, pvo, ec)
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + l]
-            _shared_apply(work, fo, G, a0_mid, n, xso, k1 + n)
+            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + n)
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + n + l]
-            _shared_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
+            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
 
 
 @_hot
@@ -1776,7 +1770,7 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
         if method == 0:
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + dt * work[k1 + 2 * n + l]
-            _shared_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
+            _affine_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
             for l in range(n):
                 work[x1 + l] = hist[bk, i, H_X, l] + dt * _SIXTH * (
                     work[k1 + l] + 2.0 * work[k1 + n + l] + 2.0 * work[k1 + 2 * n + l]
@@ -1785,7 +1779,7 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
         else:
             for l in range(n):
                 work[x1 + l] = hist[bk, i, H_X, l] + dt * work[k1 + l]
-        _shared_apply(work, fo, G, a0_end, n, x1, base + dxlr)
+        _affine_apply(work, fo, G, a0_end, n, x1, base + dxlr)
 
 
 @_hot
