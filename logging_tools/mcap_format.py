@@ -23,7 +23,8 @@ Every field has a fixed width (``fixed64``, not a varint, for ``step``), so all 
 channel have the same length and a block of steps is encoded with numpy in one go: one
 structured array row per step holding every channel's complete MCAP message record. The writer
 emits the records itself (the ``mcap`` package's ``Writer`` costs microseconds per message) and
-uses ``mcap.records`` for everything else. Per episode: a ``delay_id.episode`` metadata record
+uses ``mcap.records`` for everything else. Each chunk is one zstd frame with a content checksum,
+which every zstd decoder verifies; the chunk's own CRC field is 0 (MCAP's "not computed"). Per episode: a ``delay_id.episode`` metadata record
 (every value JSON-encoded), the scenario file as an attachment, and at the end a
 ``delay_id.episode_end`` metadata record; a summary with schemas, channels, statistics and
 chunk, attachment and metadata indexes.
@@ -217,7 +218,7 @@ class _RowTemplate:
 
     Shared by every writer of the same channels (a vector env's episodes), which is safe because
     :meth:`McapEpisodeWriter.write_block` sets every varying field of the rows it uses, and
-    checksums and compresses them, while holding :attr:`lock`.
+    compresses them, while holding :attr:`lock`.
 
     Attributes
     ----------
@@ -340,7 +341,7 @@ class McapEpisodeWriter:
         self.path = Path(path)
         self._stream = stream
         self._capacity = int(capacity)
-        self._compressor = zstandard.ZstdCompressor(level=compression_level)
+        self._compressor = zstandard.ZstdCompressor(level=compression_level, write_checksum=True)
         self._offset = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
@@ -444,7 +445,10 @@ class McapEpisodeWriter:
                     slot[:count] = values
             records = memoryview(template.rows[:count]).cast("B")
             compressed = self._compressor.compress(records)
-            records_length, records_crc = len(records), zlib.crc32(records)
+            # The chunk's CRC field is 0 ("not computed", which MCAP allows): the zstd frame
+            # carries a checksum of its content instead, verified by every zstd decoder at a
+            # quarter of a CRC32's cost.
+            records_length, records_crc = len(records), 0
             compressed_length = len(compressed)
             chunk_start = self._offset
             chunk_body_length = _CHUNK_HEADER.size + 4 + len(_COMPRESSION) + 8 + compressed_length
@@ -663,7 +667,10 @@ def read_mcap_columns(path: Path) -> RawColumns:
             position += 8
             compressed = body[position : position + records_length]
             if compression == "zstd":
-                records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
+                try:
+                    records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
+                except zstandard.ZstdError as error:  # a damaged frame, or its checksum fails
+                    raise ValueError(f"chunk at byte {body_start - _RECORD_HEADER.size} is damaged: {error}") from None
             elif compression == "":
                 records = compressed
             elif compression == "lz4":

@@ -110,3 +110,31 @@ def test_a_file_cut_anywhere_recovers_its_whole_blocks(tmp_path, suffix, fractio
     np.testing.assert_array_equal(episode.time, reference.time[:steps])
     for name, values in reference.data.items():
         np.testing.assert_array_equal(episode.data[name], values[:steps])
+
+
+def test_a_damaged_mcap_chunk_is_reported_with_its_place(tmp_path, capsys):
+    """Chunks are zstd frames with a content checksum: one flipped bit is caught on reading."""
+    import mcap.reader
+    import zstandard
+
+    from logging_tools import EpisodeLogger
+    from logging_tools.errors import NotALogFileError
+
+    env = EpisodeLogger(ToyDelayEnv(episode_steps=200), tmp_path / "full", formats=("mcap",), flush_every=50)
+    env.reset(seed=1)
+    for step in range(200):
+        env.step(constant_policy(step))
+    env.close()
+    data = bytearray(env.files[0].read_bytes())
+    with open(env.files[0], "rb") as stream:
+        chunk = mcap.reader.make_reader(stream).get_summary().chunk_indexes[1]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x04  # inside the compressed records
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(NotALogFileError, match=rf"damaged\.mcap .*chunk at byte {chunk.chunk_start_offset} is damaged"):
+        read_episode(damaged)
+    assert main(["verify", str(damaged)]) == 2
+    assert f"chunk at byte {chunk.chunk_start_offset} is damaged" in capsys.readouterr().err
+    with open(damaged, "rb") as stream, pytest.raises(zstandard.ZstdError):  # the mcap library sees it too
+        for _ in mcap.reader.make_reader(stream).iter_messages():
+            pass
