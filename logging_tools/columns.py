@@ -68,7 +68,20 @@ def align_series(
     return common.astype(np.int64), aligned
 
 
+#: Largest nanosecond count written (about 146 years): keeps every time well inside int64.
+MAX_NANOSECONDS = 2**62
+
+
 def seconds_to_nanoseconds(seconds: np.ndarray) -> np.ndarray:
-    """Simulation seconds, shape (k,), to int64 nanoseconds (NaN and negatives become 0)."""
-    nanoseconds = np.rint(np.nan_to_num(seconds, nan=0.0, posinf=0.0, neginf=0.0) * 1e9)
-    return np.clip(nanoseconds, 0, 2**62).astype(np.int64)
+    """Simulation seconds, shape (k,), to int64 nanoseconds.
+
+    NaN, infinities and negative times become 0; times beyond :data:`MAX_NANOSECONDS` are
+    clipped to it. Called once per block, when the caches are cold: few numpy calls.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        nanoseconds = np.multiply(seconds, 1e9)
+        nanoseconds[np.isinf(nanoseconds) & np.isinf(seconds)] = 0.0
+        np.rint(nanoseconds, out=nanoseconds)
+        np.fmax(nanoseconds, 0.0, out=nanoseconds)  # fmax: NaN becomes 0 too
+        np.fmin(nanoseconds, MAX_NANOSECONDS, out=nanoseconds)
+    return nanoseconds.astype(np.int64)

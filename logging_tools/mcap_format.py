@@ -409,7 +409,11 @@ class McapEpisodeWriter:
         self._write(data)
 
     def write_block(
-        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
+        self,
+        time: np.ndarray,
+        steps: np.ndarray,
+        columns: Sequence[tuple[str, np.ndarray]],
+        nanoseconds: np.ndarray | None = None,
     ) -> None:
         """Write ``k`` steps of every series as one compressed chunk and its message indexes.
 
@@ -421,6 +425,8 @@ class McapEpisodeWriter:
             Step indices.
         columns : sequence of (str, numpy.ndarray of shape (k, width))
             Series values, in the order of the layout given to :meth:`begin`.
+        nanoseconds : numpy.ndarray of int64, shape (k,), optional
+            ``seconds_to_nanoseconds(time)``, when the caller has it already.
         """
         count = len(time)
         template = self._rows
@@ -428,7 +434,7 @@ class McapEpisodeWriter:
             return
         if count > len(template.rows):
             raise ValueError(f"a block of {count} steps is longer than the capacity {len(template.rows)}")
-        log_time = seconds_to_nanoseconds(time).astype(np.uint64)
+        log_time = (seconds_to_nanoseconds(time) if nanoseconds is None else nanoseconds).view(np.uint64)
         start_time, end_time = int(log_time.min()), int(log_time.max())
         with template.lock:
             step_fields = template.step_fields[:count]

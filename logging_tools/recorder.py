@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .columns import seconds_to_nanoseconds
 from .errors import LoggingError
 from .files import claim_episode_files
 from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
@@ -128,7 +129,7 @@ class EpisodeRecorder:
             (it flushes anyway).
         """
         if len(time):
-            self._call("write_block", time, steps, columns)
+            self._call("write_block", time, steps, columns, seconds_to_nanoseconds(time))
             if wait:
                 self._call("wait")
 

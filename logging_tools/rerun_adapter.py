@@ -84,12 +84,13 @@ class _DurationColumn:
     """A ``TimeColumnLike`` of nanosecond durations, built without rerun's slow conversion.
 
     ``rr.TimeColumn(duration=float_seconds)`` spends about a millisecond per 4096 rows inside
-    pyarrow's timedelta conversion; casting an int64 array costs microseconds.
+    pyarrow's timedelta conversion; wrapping the int64 buffer as durations copies nothing.
     """
 
     def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
         self._timeline = timeline
-        self._times = pa.array(nanoseconds, pa.int64()).cast(pa.duration("ns"))
+        values = np.ascontiguousarray(nanoseconds, dtype=np.int64)
+        self._times = pa.Array.from_buffers(pa.duration("ns"), len(values), [None, pa.py_buffer(values)])
 
     def timeline_name(self) -> str:
         return self._timeline
@@ -263,6 +264,16 @@ def _series_lines(layout: tuple[SeriesSpec, ...]) -> _LoggedMessages:
 
 
 @functools.lru_cache(maxsize=1)
+def _meta_descriptors() -> tuple[Any, Any, Any]:
+    """Rerun's descriptors of the metadata's components: the ``TextDocument``'s text and media
+    type, and the ``AnyValues`` JSON (:data:`META_COMPONENT`)."""
+    messages = _LoggedMessages()
+    messages.log(META_ENTITY, rr.TextDocument("-", media_type=rr.MediaType.MARKDOWN), rr.AnyValues(**{META_COMPONENT: "{}"}))
+    by_name = {descriptor.component: descriptor for descriptor in messages.messages[0][1]}
+    return by_name["TextDocument:text"], by_name["TextDocument:media_type"], by_name[META_COMPONENT]
+
+
+@functools.lru_cache(maxsize=1)
 def _scalars_descriptor() -> Any:
     """Rerun's component descriptor of ``Scalars:scalars``."""
     return next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).component_descriptor()
@@ -323,15 +334,21 @@ class RrdEpisodeWriter:
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Log (or replace) the static metadata document and its JSON form."""
-        self._recording.log(
-            META_ENTITY,
-            rr.TextDocument(metadata_markdown(meta), media_type=rr.MediaType.MARKDOWN),
-            rr.AnyValues(**{META_COMPONENT: json.dumps(meta, sort_keys=True)}),
-            static=True,
-        )
+        text, media_type, episode_json = _meta_descriptors()
+        components = {
+            text: pa.array([metadata_markdown(meta)], pa.utf8()),
+            media_type: pa.array(["text/markdown"], pa.utf8()),
+            episode_json: pa.array([json.dumps(meta, sort_keys=True)], pa.utf8()),
+        }
+        # What log(TextDocument(...), AnyValues(...)) sends, without the archetypes' conversions.
+        rr.bindings.log_arrow_msg(META_ENTITY, components=components, static_=True, recording=self._recording.to_native())
 
     def write_block(
-        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]]
+        self,
+        time: np.ndarray,
+        steps: np.ndarray,
+        columns: Sequence[tuple[str, np.ndarray]],
+        nanoseconds: np.ndarray | None = None,
     ) -> None:
         """Send ``k`` steps of every series as columns and start writing them to the file.
 
@@ -347,8 +364,12 @@ class RrdEpisodeWriter:
             Step indices.
         columns : sequence of (str, numpy.ndarray of shape (k, width))
             Series name and values.
+        nanoseconds : numpy.ndarray of int64, shape (k,), optional
+            ``seconds_to_nanoseconds(time)``, when the caller has it already.
         """
-        sim_time = _DurationColumn(SIM_TIME_TIMELINE, seconds_to_nanoseconds(time))
+        if nanoseconds is None:
+            nanoseconds = seconds_to_nanoseconds(time)
+        sim_time = _DurationColumn(SIM_TIME_TIMELINE, nanoseconds)
         step = rr.TimeColumn(STEP_TIMELINE, sequence=steps)
         indexes = [sim_time, step]
         timelines = {SIM_TIME_TIMELINE: sim_time.as_arrow_array(), STEP_TIMELINE: step.as_arrow_array()}

@@ -28,6 +28,7 @@ from __future__ import annotations
 import atexit
 import functools
 import itertools
+import math
 import os
 import weakref
 from collections.abc import Mapping, Sequence
@@ -210,7 +211,10 @@ class _Episode:
         steps = np.arange(self.steps_done + 1, self.steps_done + 1 + count, dtype=np.int64)
         self.recorder.write_block(time, steps, columns, wait=wait)
         self.steps_done += count
-        self.reward_sum += float(np.nansum(reward))
+        block_sum = float(reward.sum())
+        if math.isnan(block_sum):  # NaN rewards are skipped (nansum is slow on a cold cache)
+            block_sum = float(np.nansum(reward))
+        self.reward_sum += block_sum
         self.last_time = float(time[-1])
 
     def finish(self, reason: str, *, terminated: bool = False, truncated: bool = False) -> None:
