@@ -149,6 +149,11 @@ class DelayIdEnv(gym.Env):
     | udot   | (p,)  | u'(t) (only when p > 0)                        | (-inf, inf)  |
     | w      | (n,)  | the known forcing W(t) (only with forcing)     | (-inf, inf)  |
 
+    Every array of a step's observation and of its ``info`` (``truth``, ``residual``,
+    ``error``) is a slice of one float64 row made for that step, at the same place every step;
+    ``metadata["row_views"]`` says so, and an episode logger copies the row alone
+    (``logging_tools.wrappers.ROW_VIEWS``). A subclass that overrides ``step`` does not say so.
+
     ## Rewards
 
     ``-dt * mean_k |a_k - truth_k(t)| / (max_k - min_k)``: the return is minus the integral of
@@ -227,6 +232,10 @@ class DelayIdEnv(gym.Env):
         if sc.forcing is not None:
             keys.append(("w", lay.w))
         self._obs_keys = tuple(keys)
+        if type(self).step is DelayIdEnv.step and type(self)._observation is DelayIdEnv._observation:
+            # Every observation and info array of a step is a slice of that step's fresh output
+            # row, at the same place every step: an episode logger may copy the row alone.
+            self.metadata = {**self.metadata, "row_views": True}
         self._n_steps = sc.n_steps
         self._rngs = None
         self._done = True

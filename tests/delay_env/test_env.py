@@ -491,3 +491,16 @@ def test_long_episode_wraps_the_ring_and_stays_correct():
     tr = delay_env.simulate(load_scenario(d))
     np.testing.assert_array_equal(np.array(xs), tr.x[1:, 0])
     assert env._plant.hist.shape[0] < 300
+
+
+def test_row_views_are_declared_only_by_the_env_s_own_step():
+    """A subclass that overrides ``step`` may return anything: it does not inherit the word."""
+
+    class Rescaled(DelayIdEnv):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = super().step(action)
+            return {**obs, "x": 2.0 * obs["x"]}, reward, terminated, truncated, info
+
+    assert DelayIdEnv("example1").metadata["row_views"] is True
+    assert "row_views" not in Rescaled("example1").metadata
+    assert "row_views" not in DelayIdEnv.metadata  # the class's own dict is left alone

@@ -107,3 +107,31 @@ def test_history_length_depends_on_h_max_not_duration(d):
     assert a._plant.hist.shape[0] == b._plant.hist.shape[0]
     needed = np.ceil(sc.h_max / sc.dt) + 4
     assert needed <= a._plant.hist.shape[0] < 2 * needed
+
+
+def _places(arrays: dict[str, np.ndarray], base: np.ndarray) -> dict[str, tuple[int, tuple[int, ...]]]:
+    start = base.__array_interface__["data"][0]
+    return {key: (array.__array_interface__["data"][0] - start, array.shape) for key, array in arrays.items()}
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True), seed=st.integers(0, 2**16))
+def test_every_step_returns_views_of_one_fresh_row_as_its_metadata_declares(d, seed):
+    """``metadata["row_views"]``: each step's observation and info arrays are slices of one new
+    row, each at the same place every step (episode loggers copy the row alone on that word)."""
+    env = DelayIdEnv(d)
+    assert env.metadata["row_views"] is True
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    bases, first_places = [], None
+    for _ in range(min(40, env.scenario.n_steps)):
+        obs, _, terminated, truncated, info = env.step(random_action(env, rng))
+        arrays = {**{f"obs/{k}": v for k, v in obs.items()}, **{f"info/{k}": info[k] for k in ("truth", "residual", "error")}}
+        base = arrays["obs/t"].base
+        assert all(array.base is base for array in arrays.values())
+        assert all(base is not earlier for earlier in bases)  # made for this step
+        places = _places(arrays, base)
+        assert places == (first_places or places)
+        first_places, bases = places, [*bases, base]
+        if terminated or truncated:
+            break
