@@ -37,6 +37,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, RecordEpisodeStatistics, TimeLimit
 
 from .errors import LoggingError
 from .files import check_log_directory
@@ -56,6 +57,15 @@ from .series import TIME_SERIES, SeriesSpec, info_items, is_numeric, layout_to_j
 
 #: Default number of steps buffered between two writes.
 DEFAULT_FLUSH_EVERY = 4096
+
+#: ``env.metadata`` key by which an env declares, with the value True, that every array of each
+#: step's observation and info dicts is a view of one float64 row made for that step, each array
+#: at the same place of the row every step. The shared-row fast path (see
+#: ``EpisodeLogger._share_base_row``) then checks one array per step instead of all of them.
+ROW_VIEWS = "row_views"
+
+#: Wrappers that hand a step's observation and info dicts on without replacing their arrays.
+PASS_THROUGH_WRAPPERS = (OrderEnforcing, PassiveEnvChecker, RecordEpisodeStatistics, TimeLimit)
 
 _TIME_SPEC = SeriesSpec(TIME_SERIES, (), "float64", ("time",))
 _NAN = float("nan")
@@ -188,6 +198,20 @@ def shared_base_offsets(arrays: Sequence[Any]) -> tuple[np.ndarray, list[int]] |
     if base.size - sum(array.size for array in arrays) > MAX_UNLOGGED_BASE_VALUES:
         return None
     return base, offsets
+
+
+def declares_row_views(env: gym.Env) -> bool:
+    """Whether what ``env.step`` returns keeps the layout declared by :data:`ROW_VIEWS`.
+
+    True when the innermost env declares it and every wrapper around it is one of
+    :data:`PASS_THROUGH_WRAPPERS` (exactly: a subclass may do anything).
+    """
+    while isinstance(env, gym.Wrapper):
+        if type(env) not in PASS_THROUGH_WRAPPERS:
+            return False
+        env = env.env
+    metadata = getattr(env, "metadata", None)
+    return isinstance(metadata, Mapping) and metadata.get(ROW_VIEWS) is True
 
 
 class _Episode:
@@ -704,6 +728,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         in it: an env that returns views of bases of the same shape and strides is assumed to
         put each entry at the same place every step (true of any env that slices its output
         row the same way every step, false only of one that moves entries around inside it).
+        An env that declares :data:`ROW_VIEWS`, behind none but :data:`PASS_THROUGH_WRAPPERS`,
+        has only its first observation array checked (see :func:`declares_row_views`): about
+        50 ns per step for each array that is not checked.
 
         Returns
         -------
@@ -727,11 +754,12 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         for (buffer, array, _), offset in zip(targets, offsets):
             buffer.use_storage(flat[:, offset : offset + array.size].reshape(self.flush_every, *array.shape))
         keys = [key for _, _, key in targets]
+        declared = declares_row_views(self.env)
         return (
             list(storage),
             keys[0],
-            keys[1:observation_count],
-            keys[observation_count:],
+            [] if declared else keys[1:observation_count],
+            [] if declared else keys[observation_count:],
             base.shape,
             base.strides,
         )

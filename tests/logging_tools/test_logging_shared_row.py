@@ -1,14 +1,17 @@
 """The shared-row fast path: an env whose arrays are slices of one row per step is logged with one
-copy per step, and logs exactly what the per-series path logs, step by step."""
+copy per step, and logs exactly what the per-series path logs, step by step; an env that declares
+that layout (``ROW_VIEWS``) has fewer arrays checked, but only behind pass-through wrappers."""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, RecordEpisodeStatistics, TimeLimit
 from logging_toy_envs import SharedRowToyEnv, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, read_episode
-from logging_tools.wrappers import shared_base_offsets
+from logging_tools.wrappers import ROW_VIEWS, declares_row_views, shared_base_offsets
 
 SERIES = ("obs/t", "obs/x", "obs/u", "action", "reward", "info/truth", "info/residual", "info/error")
 
@@ -27,10 +30,10 @@ def copied(mapping: dict) -> dict:
     return {key: np.array(value) if isinstance(value, np.ndarray) else value for key, value in mapping.items()}
 
 
-def log_episode(env_class, directory, **env_kwargs):
+def log_episode(env_class, directory, wrap=lambda env: env, **env_kwargs):
     """One logged episode of 50 steps and what the env returned at each step (copied then: an
-    env may overwrite its arrays at the next step)."""
-    env = EpisodeLogger(env_class(episode_steps=50, **env_kwargs), directory, flush_every=16)
+    env may overwrite its arrays at the next step); ``wrap`` wraps the env before the logger."""
+    env = EpisodeLogger(wrap(env_class(episode_steps=50, **env_kwargs)), directory, flush_every=16)
     original_step = env.step
 
     def step_and_copy(action):
@@ -97,3 +100,66 @@ def test_what_qualifies_as_one_shared_row():
     assert shared_base_offsets([np.arange(12).reshape(1, 12)[0][:2]]) is None  # not float64
     assert shared_base_offsets([flat[0]]) is None  # a scalar, not a view
     assert shared_base_offsets([np.zeros((1, 200))[0][:2]]) is None  # mostly values not logged
+
+
+class DeclaredRowToyEnv(SharedRowToyEnv):
+    """A :class:`SharedRowToyEnv` of one layout, ``"row"``, that declares it (``ROW_VIEWS``)."""
+
+    metadata = {**SharedRowToyEnv.metadata, ROW_VIEWS: True}
+
+
+class DoubledX(gym.ObservationWrapper):
+    """From the third step on, every other step's ``x`` is replaced by a new array: what is
+    logged must be this, not the value in the env's row."""
+
+    def reset(self, **kwargs):
+        self.steps = 0
+        return super().reset(**kwargs)
+
+    def step(self, action):
+        self.steps += 1
+        return super().step(action)
+
+    def observation(self, observation):
+        if getattr(self, "steps", 0) >= 3 and self.steps % 2:
+            return {**observation, "x": 2.0 * observation["x"]}
+        return observation
+
+
+def pass_through_stack(env):
+    return RecordEpisodeStatistics(TimeLimit(OrderEnforcing(PassiveEnvChecker(env)), max_episode_steps=1000))
+
+
+def checked_keys(logger):
+    """The observation and info keys whose ``.base`` the hot path checks every step."""
+    return [*logger._hot_plan[8], *logger._hot_plan[9]]
+
+
+def test_the_declaration_is_seen_through_pass_through_wrappers_only():
+    declared = DeclaredRowToyEnv()
+    assert declares_row_views(declared) and declares_row_views(pass_through_stack(declared))
+    assert not declares_row_views(SharedRowToyEnv())
+    assert not declares_row_views(DoubledX(declared))
+    assert not declares_row_views(pass_through_stack(DoubledX(declared)))
+
+    class CountingTimeLimit(TimeLimit):  # a subclass may change what passes
+        pass
+
+    assert not declares_row_views(CountingTimeLimit(declared, max_episode_steps=10))
+    undeclared = DeclaredRowToyEnv()
+    undeclared.metadata = {ROW_VIEWS: "yes"}  # only True declares
+    assert not declares_row_views(undeclared)
+
+
+def test_a_declared_env_has_one_array_checked_per_step_and_is_logged_the_same(tmp_path):
+    env, record = log_episode(DeclaredRowToyEnv, tmp_path / "declared", wrap=pass_through_stack)
+    assert env._uses_shared_row and checked_keys(env) == []
+    assert_logged(env, expected_series(record))
+    undeclared, _ = log_episode(SharedRowToyEnv, tmp_path / "undeclared", wrap=pass_through_stack)
+    assert checked_keys(undeclared) == ["x", "u", "truth", "residual", "error"]
+
+
+def test_a_wrapper_that_replaces_an_array_of_a_declared_env_is_logged_as_it_returns(tmp_path):
+    env, record = log_episode(DeclaredRowToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env)))
+    assert "x" in checked_keys(env)
+    assert_logged(env, expected_series(record))  # the doubled x, which is not in the env's row
