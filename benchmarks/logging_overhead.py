@@ -1,19 +1,23 @@
 """Wall-time overhead of episode logging, and bytes per step of each format.
 
 Runs the same episodes (same seeds, same estimator) without logging and with each sink, in the
-same process, several times interleaved, and prints a Markdown table: the best wall time of each
-configuration, the time per step, the ratio to no logging (target: at most 1.3 with both sinks),
-the same ratio in process CPU time, and the bytes per step of the files. Nothing is asserted.
+same process, and prints a Markdown table. The configurations take turns episode by episode, in
+a shuffled order each round, so a slower spell of a shared machine falls on all of them alike.
+Per configuration: the best time per step, the median over rounds of its ratio to the episode
+without logging of the same round (target: at most 1.3 with both sinks) with the quartiles, the
+same median ratio in process CPU time, and the bytes per step of the files. Nothing is asserted.
 
 Uses ``gym.make("delay_env/Example1-v0")`` driven by ``estimators.make("algorithm_a")`` when
-those packages import, else a small toy env of the same shape (``--toy`` forces it)::
+those packages import, else a small toy env of the same shape (``--toy`` forces it). Each
+configuration keeps one env (and one logger) for all its episodes, as a long run would::
 
-    python benchmarks/logging_overhead.py [--episodes 3] [--repeats 3] [--flush-every 4096] [--toy]
+    python benchmarks/logging_overhead.py [--rounds 15] [--flush-every 4096] [--toy]
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import sys
 import tempfile
 import time
@@ -95,84 +99,100 @@ def mcap_chunk_and_index_bytes(path: Path) -> tuple[int, int]:
     return chunks, indexes
 
 
+def run_episode(env: gym.Env, make_estimator: Callable[[], Any], seed: int) -> int:
+    """Run one episode; return its number of steps."""
+    observation, info = env.reset(seed=seed)
+    estimator = make_estimator()
+    action = estimator.reset(info["model"], seed=seed) if estimator is not None else np.array([0.8])
+    steps = 0
+    while True:
+        observation, _, terminated, truncated, _ = env.step(action)
+        steps += 1
+        if estimator is not None:
+            action = estimator(observation)
+        if terminated or truncated:
+            return steps
+
+
 def run_episodes(env: gym.Env, make_estimator: Callable[[], Any], seeds: list[int]) -> int:
     """Run one episode per seed; return the number of steps."""
-    steps = 0
-    for seed in seeds:
-        observation, info = env.reset(seed=seed)
-        estimator = make_estimator()
-        action = estimator.reset(info["model"], seed=seed) if estimator is not None else np.array([0.8])
-        while True:
-            observation, _, terminated, truncated, _ = env.step(action)
-            steps += 1
-            if estimator is not None:
-                action = estimator(observation)
-            if terminated or truncated:
-                break
-    return steps
+    return sum(run_episode(env, make_estimator, seed) for seed in seeds)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=15, help="episodes per configuration")
     parser.add_argument("--flush-every", type=int, default=4096)
     parser.add_argument("--toy", action="store_true", help="use the toy env even if delay_env imports")
     arguments = parser.parse_args()
     description, make_env, make_estimator, estimator_name = make_workload(arguments.toy)
-    seeds = list(range(arguments.episodes))
-    run_episodes(make_env(), make_estimator, seeds[:1])  # warm up (compilation, caches)
-    best = {name: np.inf for name in CONFIGURATIONS}
-    best_cpu = {name: np.inf for name in CONFIGURATIONS}
+    run_episodes(make_env(), make_estimator, [0])  # warm up (compilation, caches)
+    wall: dict[str, list[float]] = {name: [] for name in CONFIGURATIONS}
+    cpu: dict[str, list[float]] = {name: [] for name in CONFIGURATIONS}
     sizes: dict[str, int] = {}
-    steps = 0
+    logged_steps = 0
+    order = random.Random(0)
     with tempfile.TemporaryDirectory() as scratch:
-        for repeat in range(arguments.repeats):
-            for name, formats in CONFIGURATIONS.items():
-                env = make_env()
-                if formats is not None:
-                    log_dir = Path(scratch) / f"{name.replace(' + ', '_')}_{repeat}"
-                    env = EpisodeLogger(
-                        env, log_dir, formats, estimator=estimator_name, flush_every=arguments.flush_every
-                    )
+        envs = {}
+        for name, formats in CONFIGURATIONS.items():
+            env = make_env()
+            if formats is not None:
+                log_dir = Path(scratch) / name.replace(" + ", "_")
+                env = EpisodeLogger(env, log_dir, formats, estimator=estimator_name, flush_every=arguments.flush_every)
+            envs[name] = env
+        for round_index in range(arguments.rounds + 1):  # round 0 warms up each logger
+            names = list(CONFIGURATIONS)
+            order.shuffle(names)
+            for name in names:
+                env = envs[name]
                 start, start_cpu = time.perf_counter(), time.process_time()
-                steps = run_episodes(env, make_estimator, seeds)
-                env.close()
-                best[name] = min(best[name], time.perf_counter() - start)
-                best_cpu[name] = min(best_cpu[name], time.process_time() - start_cpu)
-                if formats is not None and len(formats) == 2 and repeat == 0:
-                    for path in env.files:
-                        sizes[path.suffix] = sizes.get(path.suffix, 0) + path.stat().st_size
-                        if path.suffix == ".mcap":
-                            chunk_bytes, index_bytes = mcap_chunk_and_index_bytes(path)
-                            sizes["chunks"] = sizes.get("chunks", 0) + chunk_bytes
-                            sizes["indexes"] = sizes.get("indexes", 0) + index_bytes
-    baseline = best["no logging"]
-    print(f"Logging overhead: {description}; {arguments.episodes} episodes, {steps} steps, "
-          f"flush_every={arguments.flush_every}, best of {arguments.repeats}\n")
+                steps = run_episode(env, make_estimator, seed=round_index % 3)
+                if round_index:
+                    wall[name].append((time.perf_counter() - start) / steps)
+                    cpu[name].append((time.process_time() - start_cpu) / steps)
+                if CONFIGURATIONS[name] is not None:
+                    for path in list(env.files):  # finished at the episode's end
+                        if len(CONFIGURATIONS[name]) == 2 and round_index == 1:
+                            sizes[path.suffix] = sizes.get(path.suffix, 0) + path.stat().st_size
+                            if path.suffix == ".mcap":
+                                chunk_bytes, index_bytes = mcap_chunk_and_index_bytes(path)
+                                sizes["chunks"] = sizes.get("chunks", 0) + chunk_bytes
+                                sizes["indexes"] = sizes.get("indexes", 0) + index_bytes
+                            logged_steps = steps
+                        path.unlink()  # keeps the scratch space small
+                    env.files.clear()
+        for env in envs.values():
+            env.close()
+    baseline_wall = np.array(wall["no logging"])
+    baseline_cpu = np.array(cpu["no logging"])
     print(
-        "| configuration | wall time (s) | µs / step | overhead µs / step | ratio to no logging "
-        "| CPU ratio | bytes / step |"
+        f"Logging overhead: {description}; {arguments.rounds} rounds of one episode per "
+        f"configuration ({logged_steps} steps each), flush_every={arguments.flush_every}\n"
+    )
+    print(
+        "| configuration | best µs / step | overhead µs / step | ratio to no logging (median) "
+        "| quartiles | CPU ratio (median) | bytes / step |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|")
     for name, formats in CONFIGURATIONS.items():
-        seconds = best[name]
-        per_step = seconds / steps * 1e6
-        extra = (seconds - baseline) / steps * 1e6
-        cpu_ratio = best_cpu[name] / best_cpu["no logging"]
-        size = "" if formats is None else f"{sum(sizes.get('.' + f, 0) for f in formats) / steps:.1f}"
+        ratios = np.array(wall[name]) / baseline_wall
+        cpu_ratios = np.array(cpu[name]) / baseline_cpu
+        low, high = np.quantile(ratios, [0.25, 0.75])
+        best = min(wall[name]) * 1e6
+        extra = best - min(baseline_wall) * 1e6
+        size = "" if formats is None else f"{sum(sizes.get('.' + f, 0) for f in formats) / logged_steps:.1f}"
         print(
-            f"| {name} | {seconds:.3f} | {per_step:.2f} | {extra:.2f} | {seconds / baseline:.2f} "
-            f"| {cpu_ratio:.2f} | {size} |"
+            f"| {name} | {best:.2f} | {extra:.2f} | {np.median(ratios):.2f} | {low:.2f}–{high:.2f} "
+            f"| {np.median(cpu_ratios):.2f} | {size} |"
         )
     print(
-        f"\nMCAP bytes per step: {sizes.get('chunks', 0) / steps:.1f} in zstd chunks, "
-        f"{sizes.get('indexes', 0) / steps:.1f} in message indexes (16 bytes per message), the rest "
-        "metadata and summary."
+        f"\nMCAP bytes per step: {sizes.get('chunks', 0) / logged_steps:.1f} in zstd chunks, "
+        f"{sizes.get('indexes', 0) / logged_steps:.1f} in message indexes (16 bytes per message), the "
+        "rest metadata and summary."
     )
     print(
-        "CPU ratio: process CPU time (all threads, rerun's encoders included) over that of no "
-        "logging; steadier than wall time on a busy machine."
+        "Ratios are per round (each episode over the unlogged episode of the same round), then the "
+        "median over rounds; CPU: process CPU time, rerun's own threads included."
     )
 
 
