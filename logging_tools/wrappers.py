@@ -541,8 +541,12 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._initial_observation: Any = None
         self._unknowns: list[str] | None = None
         self._info_targets: list[tuple[_SeriesBuffer, str]] = []
-        self._plan: tuple | None = None  # the hot path's targets while an episode is under way
+        # The targets of a step while an episode is under way: of any step (_plan), and of the
+        # shared-row fast path when it applies (_row_plan); the _hot_* ones once made.
+        self._plan: tuple | None = None
         self._hot_plan: tuple | None = None
+        self._row_plan: tuple | None = None
+        self._hot_row_plan: tuple | None = None
         self._uses_shared_row = False  # whether steps may take the shared-row fast path
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -560,7 +564,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._episode_count += 1
         self._open.episodes[0] = self._open_episode(stem, meta)
         self._open.row = 0
-        self._plan = None
+        self._plan = self._row_plan = None
         self._initial_observation = observation
         return observation, info
 
@@ -571,11 +575,60 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         except BaseException:
             self._open.close_all("exception in step")
             raise
+        plan = self._row_plan
+        if plan is None:
+            return self._step_general(action, result)
+        # The hot path of an env whose arrays are views of one row (see _share_base_row), with no
+        # scalar to log: a copy of the row, of the action and of the reward.
+        observation, reward, terminated, truncated, info = result
+        (
+            open_episodes,
+            base_rows,
+            action_rows,
+            reward_values,
+            first_key,
+            other_keys,
+            info_keys,
+            base_shape,
+            base_strides,
+            flush_every,
+        ) = plan
+        try:
+            base = observation[first_key].base
+            shared = base.shape == base_shape and base.strides == base_strides
+            if shared and other_keys is not None:  # None: no other array to check (ROW_VIEWS)
+                for key in other_keys:
+                    if observation[key].base is not base:
+                        shared = False
+                        break
+                else:
+                    for key in info_keys:
+                        if info[key].base is not base:
+                            shared = False
+                            break
+        except Exception:  # not views of one array (a missing key, a float, ...)
+            shared = False
+        if not shared:
+            return self._step_general(action, result)
+        row = open_episodes.row
+        try:
+            base_rows[row][...] = base
+            action_rows[row][...] = action
+            reward_values[row] = reward
+        except Exception as error:
+            self._fail(row, error)
+        row += 1
+        open_episodes.row = row
+        if row == flush_every or terminated or truncated:
+            self._after_step(row, terminated, truncated, info)
+        return result
+
+    def _step_general(self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]]) -> tuple:
+        """Buffer a step that :meth:`step`'s fast path does not take: one view assignment per
+        array (see _SeriesBuffer), or the shared row when the step has scalars to log too."""
         plan = self._plan
         if plan is None:  # no open episode, or its first step
             return self._first_step(action, result)
-        # The hot path: one copy of the shared row (see _share_base_row) or one view assignment
-        # per array (see _SeriesBuffer), few attribute lookups.
         observation, reward, terminated, truncated, info = result
         open_episodes = self._open
         row = open_episodes.row
@@ -664,7 +717,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         episode = self._open.episodes[0]
         name = episode.meta["name"] if episode is not None else "the episode"
         steps = episode.steps_done if episode is not None else 0
-        self._plan = None
+        self._plan = self._row_plan = None
         self._open.close_all("exception in logger")
         raise LoggingError(f"step {steps + row + 1} of {name} cannot be logged: {error}") from error
 
@@ -678,7 +731,7 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             open_episodes.row = 0
         if terminated or truncated:
             episode.final_info = json_safe({key: value for key, value in info.items() if is_numeric(value)})
-            self._plan = None
+            self._plan = self._row_plan = None
             open_episodes.finish(None, "episode end", terminated=bool(terminated), truncated=bool(truncated))
             open_episodes.row = 0
 
@@ -711,8 +764,24 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
                 self.flush_every,
                 *shared_plan,
             )
+            base_rows, first_key, other_keys, info_keys, base_shape, base_strides = shared_plan
+            if base_rows is not None and not has_scalars:
+                unchecked = not other_keys and not info_keys  # the env declares ROW_VIEWS, say
+                self._hot_row_plan = (
+                    self._open,
+                    base_rows,
+                    action_rows,
+                    self._reward_buffer.values,
+                    first_key,
+                    None if unchecked else other_keys,
+                    None if unchecked else info_keys,
+                    base_shape,
+                    base_strides,
+                    self.flush_every,
+                )
         self._begin(self._open.episodes[0], self._initial_observation)
         self._plan = self._hot_plan
+        self._row_plan = self._hot_row_plan
 
     def _share_base_row(self, observation: Any, info: Mapping[str, Any]) -> tuple:
         """Set up the shared-row fast path if the first step's arrays are views of one row.

@@ -75,9 +75,12 @@ def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays
         ("reused", "row", "copies"),
     ],
 )
-def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(tmp_path, layouts):
-    env, record = log_episode(SharedRowToyEnv, tmp_path, layouts=layouts)
+@pytest.mark.parametrize("env_class", [SharedRowToyEnv, "RowOnlyToyEnv"])
+def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(tmp_path, layouts, env_class):
+    env_class = globals()[env_class] if isinstance(env_class, str) else env_class
+    env, record = log_episode(env_class, tmp_path, layouts=layouts)
     assert env._uses_shared_row
+    assert (env._hot_row_plan is None) == (env_class is SharedRowToyEnv)  # scalars: the general path
     assert_logged(env, expected_series(record))
 
 
@@ -102,8 +105,18 @@ def test_what_qualifies_as_one_shared_row():
     assert shared_base_offsets([np.zeros((1, 200))[0][:2]]) is None  # mostly values not logged
 
 
-class DeclaredRowToyEnv(SharedRowToyEnv):
-    """A :class:`SharedRowToyEnv` of one layout, ``"row"``, that declares it (``ROW_VIEWS``)."""
+class RowOnlyToyEnv(SharedRowToyEnv):
+    """A :class:`SharedRowToyEnv` with no scalar in its info (no ``diverged``): every value it
+    logs is in the row, so its steps take the leanest path."""
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = super().step(action)
+        del info["diverged"]
+        return observation, reward, terminated, truncated, info
+
+
+class DeclaredRowToyEnv(RowOnlyToyEnv):
+    """A :class:`RowOnlyToyEnv` of one layout, ``"row"``, that declares it (``ROW_VIEWS``)."""
 
     metadata = {**SharedRowToyEnv.metadata, ROW_VIEWS: True}
 
@@ -131,8 +144,12 @@ def pass_through_stack(env):
 
 
 def checked_keys(logger):
-    """The observation and info keys whose ``.base`` the hot path checks every step."""
-    return [*logger._hot_plan[8], *logger._hot_plan[9]]
+    """The observation and info keys whose ``.base`` the fast path checks every step, after the
+    first observation array's; None when the fast path does not apply."""
+    plan = logger._hot_row_plan
+    if plan is None:
+        return None
+    return [] if plan[5] is None else [*plan[5], *plan[6]]
 
 
 def test_the_declaration_is_seen_through_pass_through_wrappers_only():
@@ -155,11 +172,11 @@ def test_a_declared_env_has_one_array_checked_per_step_and_is_logged_the_same(tm
     env, record = log_episode(DeclaredRowToyEnv, tmp_path / "declared", wrap=pass_through_stack)
     assert env._uses_shared_row and checked_keys(env) == []
     assert_logged(env, expected_series(record))
-    undeclared, _ = log_episode(SharedRowToyEnv, tmp_path / "undeclared", wrap=pass_through_stack)
+    undeclared, _ = log_episode(RowOnlyToyEnv, tmp_path / "undeclared", wrap=pass_through_stack)
     assert checked_keys(undeclared) == ["x", "u", "truth", "residual", "error"]
 
 
 def test_a_wrapper_that_replaces_an_array_of_a_declared_env_is_logged_as_it_returns(tmp_path):
     env, record = log_episode(DeclaredRowToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env)))
-    assert "x" in checked_keys(env)
+    assert checked_keys(env) == ["x", "u", "truth", "residual", "error"]
     assert_logged(env, expected_series(record))  # the doubled x, which is not in the env's row
