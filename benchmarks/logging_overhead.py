@@ -11,7 +11,7 @@ Uses ``gym.make("delay_env/Example1-v0")`` driven by ``estimators.make("algorith
 those packages import, else a small toy env of the same shape (``--toy`` forces it). Each
 configuration keeps one env (and one logger) for all its episodes, as a long run would::
 
-    python benchmarks/logging_overhead.py [--rounds 15] [--flush-every 4096] [--toy]
+    python benchmarks/logging_overhead.py [--rounds 60] [--flush-every 4096] [--toy]
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def run_episodes(env: gym.Env, make_estimator: Callable[[], Any], seeds: list[in
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=15, help="episodes per configuration")
+    parser.add_argument("--rounds", type=int, default=60, help="episodes per configuration")
     parser.add_argument("--flush-every", type=int, default=4096)
     parser.add_argument("--toy", action="store_true", help="use the toy env even if delay_env imports")
     arguments = parser.parse_args()
