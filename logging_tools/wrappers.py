@@ -214,6 +214,20 @@ def declares_row_views(env: gym.Env) -> bool:
     return isinstance(metadata, Mapping) and metadata.get(ROW_VIEWS) is True
 
 
+def _views_of(
+    base: np.ndarray, observation: Mapping[str, Any], keys: Sequence[str], info: Mapping[str, Any], info_keys: Sequence[str]
+) -> bool:
+    """Whether ``observation[key]`` for each of ``keys`` and ``info[key]`` for each of
+    ``info_keys`` are views of ``base`` (raises on a missing key or a value without ``.base``)."""
+    for key in keys:
+        if observation[key].base is not base:
+            return False
+    for key in info_keys:
+        if info[key].base is not base:
+            return False
+    return True
+
+
 class _Episode:
     """The files and bookkeeping of one open episode (of a single env or of one sub-env)."""
 
@@ -597,19 +611,11 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             base = observation[first_key].base
             shared = base.shape == base_shape and base.strides == base_strides
             if shared and other_keys is not None:  # None: no other array to check (ROW_VIEWS)
-                for key in other_keys:
-                    if observation[key].base is not base:
-                        shared = False
-                        break
-                else:
-                    for key in info_keys:
-                        if info[key].base is not base:
-                            shared = False
-                            break
+                shared = _views_of(base, observation, other_keys, info, info_keys)
         except Exception:  # not views of one array (a missing key, a float, ...)
             shared = False
         if not shared:
-            return self._step_general(action, result)
+            return self._step_general(action, result, row_checked=True)
         row = open_episodes.row
         try:
             base_rows[row][...] = base
@@ -623,9 +629,12 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             self._after_step(row, terminated, truncated, info)
         return result
 
-    def _step_general(self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]]) -> tuple:
+    def _step_general(
+        self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]], *, row_checked: bool = False
+    ) -> tuple:
         """Buffer a step that :meth:`step`'s fast path does not take: one view assignment per
-        array (see _SeriesBuffer), or the shared row when the step has scalars to log too."""
+        array (see _SeriesBuffer), or the shared row when the step has scalars to log too.
+        ``row_checked``: the fast path found the step's arrays not to be views of one row."""
         plan = self._plan
         if plan is None:  # no open episode, or its first step
             return self._first_step(action, result)
@@ -648,20 +657,14 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         ) = plan
         try:
             shared = False
-            if base_rows is not None:
+            if base_rows is not None and not row_checked:
                 try:
                     base = observation[first_key].base
-                    shared = base.shape == base_shape and base.strides == base_strides
-                    if shared:
-                        for key in other_keys:
-                            if observation[key].base is not base:
-                                shared = False
-                                break
-                        else:
-                            for key in info_keys:
-                                if info[key].base is not base:
-                                    shared = False
-                                    break
+                    shared = (
+                        base.shape == base_shape
+                        and base.strides == base_strides
+                        and _views_of(base, observation, other_keys, info, info_keys)
+                    )
                 except Exception:  # not views of one array (a missing key, a float, ...)
                     shared = False
             if shared:
