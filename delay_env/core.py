@@ -45,7 +45,7 @@ import numpy as np
 from .scenario_types import Entry, Scenario
 
 # --- int segments ------------------------------------------------------------------------
-IS_DIMS = 0  # n, p, T, Q, P, U, M, KS, KJ, has_forcing, has_upast, n_past, E, KE, n_steps
+IS_DIMS = 0  # n, p, T, Q, P, U, M, KS, KJ, has_forcing, has_upast, n_past, E, KE, n_steps, KT, W
 IS_PKIND = 1  # (P,) 0 constant, 1 sine, 2 table, 3 unknown
 IS_PTOFF = 2  # (P+1,) table offsets into FS_PTAB_*
 IS_TDIDX = 3  # (T*n,) delay param index, -1 for a number
@@ -89,7 +89,8 @@ FS_INV_RANGE = 19  # (U,) 1 / (high - low)
 NFS = 20
 
 # dims slots
-D_N, D_P, D_T, D_Q, D_P_, D_U, D_M, D_KS, D_KJ, D_FORC, D_UPAST, D_NPAST, D_E, D_KE, D_STEPS = range(15)
+(D_N, D_P, D_T, D_Q, D_P_, D_U, D_M, D_KS, D_KJ, D_FORC, D_UPAST, D_NPAST, D_E, D_KE, D_STEPS,
+ D_KT, D_PASTW) = range(17)
 
 # history fields
 H_X, H_XDL, H_XDR, H_P0, H_P1 = range(5)
@@ -150,8 +151,60 @@ def ring_size(points: int) -> int:
 
 
 def ring_length(pi: np.ndarray) -> int:
-    """M of packed plant arrays (`pack_plant`): the history ring's first axis."""
+    """M of packed plant arrays (`pack_plant`): the history ring's length."""
     return int(pi[pi[IS_DIMS] + D_M])
+
+
+def history_rows(pi: np.ndarray) -> int:
+    """The history's first axis for packed plant arrays: the ring's M points, then, with a
+    recorded past of W > 0 steps (`pack_plant`'s ``past_points``), its W + 1 points at
+    t = -W dt ... 0 (`fill_past`)."""
+    W = int(pi[pi[IS_DIMS] + D_PASTW])
+    return ring_length(pi) + (W + 1 if W > 0 else 0)
+
+
+def fill_past(hist: np.ndarray, i: int, values: np.ndarray, slopes: np.ndarray, pi: np.ndarray,
+              pf: np.ndarray) -> None:
+    """Store sub-env i's recorded past x(t_j), x'(t_j) at t_j = j dt, j = -W ... 0.
+
+    Parameters
+    ----------
+    hist : ndarray, shape (history_rows(pi), N, 5, n)
+    values, slopes : ndarray, shape (W + 1, n)
+        x and x' at the W + 1 points, oldest first. Between them x is the cubic Hermite through
+        values and slopes (as on the ring); its prefix integrals from 0 are stored too.
+    """
+    M = ring_length(pi)
+    W = int(pi[pi[IS_DIMS] + D_PASTW])
+    dt = float(pf[pi[NIS + FS_SCAL]])
+    values = np.asarray(values, dtype=np.float64)
+    slopes = np.asarray(slopes, dtype=np.float64)
+    if W <= 0 or values.shape != (W + 1, hist.shape[3]) or slopes.shape != values.shape:
+        raise ValueError(f"the recorded past needs {W + 1} points of {hist.shape[3]} states")
+    rows = hist[M : M + W + 1, i]
+    rows[:, H_X] = values
+    rows[:, H_XDL] = slopes
+    rows[:, H_XDR] = slopes
+    # integrals over [t_j, t_j+1] of the cubic Hermite, accumulated from 0 backwards
+    tj = dt * np.arange(-W, 0)[:, None]
+    xa, xb = values[:-1], values[1:]
+    ma, mb = slopes[:-1] * dt, slopes[1:] * dt
+    i0 = dt * (0.5 * xa + ma * _TWELFTH + 0.5 * xb - mb * _TWELFTH)
+    i1 = tj * i0 + dt * dt * (0.15 * xa + ma * _THIRTIETH + 0.35 * xb - mb * _TWENTIETH)
+    zero = np.zeros((1, values.shape[1]))
+    rows[:, H_P0] = -np.concatenate([np.cumsum(i0[::-1], axis=0)[::-1], zero])
+    rows[:, H_P1] = -np.concatenate([np.cumsum(i1[::-1], axis=0)[::-1], zero])
+
+
+def signal_width(p: int, sines: int, jumps: int, table: int = 0) -> int:
+    """Floats of one packed input row (`InputSignal.pack`): per channel the constant, `sines`
+    sines (amplitude, omega, phase) and `jumps` jumps (time, level); then, when `table` > 0,
+    the sampled part: t0, its step and 1/step, and per channel (mode, count) and `table`
+    values, slopes and prefix integrals P0 and P1 (see `input_value_at`)."""
+    width = p * (1 + 3 * sines + 2 * jumps)
+    if table > 0 and p > 0:
+        width += 3 + p * (2 + 4 * table)
+    return width
 
 
 def pack_plant(
@@ -159,8 +212,10 @@ def pack_plant(
     *,
     sines: int,
     jumps: int,
+    table: int = 0,
     divergence_bound: float = DIVERGENCE_BOUND,
     history: int | None = None,
+    past_points: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Flatten a scenario into the core's ``(pi, pf)`` arrays.
 
@@ -168,15 +223,20 @@ def pack_plant(
     ----------
     scenario : Scenario
         Hidden (``kind="unknown"``) parameters are allowed: they must come from ``theta``.
-    sines, jumps : int
-        Sines and jumps per input channel in the packed input rows (`InputSignal.pack`).
+    sines, jumps, table : int
+        Sines, jumps and sampled points per input channel in the packed input rows
+        (`InputSignal.pack`, `signal_width`).
     divergence_bound : float
         |x| beyond which a sub-env is reported diverged.
     history : int, optional
         Grid points the ring must hold (default `history_length`); a whole trajectory when
         larger than the episode. The ring's length M is `ring_size` of it: allocate the
-        history as ``(ring_length(pi), N, 5, n)`` (ring point first: a batch step reads and
+        history as ``(history_rows(pi), N, 5, n)`` (ring point first: a batch step reads and
         writes each ring point of all sub-envs contiguously).
+    past_points : int
+        W > 0: x on [-W dt, 0] is each sub-env's recorded past (`fill_past`), not the
+        scenario's initial function (that holds before -W dt only). An estimator's view of
+        recorded data; the simulation never uses it.
     """
     n, p = scenario.states, scenario.inputs
     params = scenario.params
@@ -301,7 +361,7 @@ def pack_plant(
     dims = [
         n, p, T, Q, len(params), len(colkind), ring_size(history or history_length(scenario)), sines, jumps,
         int(scenario.forcing is not None), int(upast is not None),
-        len(init.past_t), len(ecol), len(kcol), scenario.n_steps,
+        len(init.past_t), len(ecol), len(kcol), scenario.n_steps, table, past_points,
     ]
     ints.set(IS_DIMS, dims)
 
@@ -487,6 +547,91 @@ def _past_prefix(s, pi, pf, out, o0, o1):
             out[o1 + l] -= 0.5 * c * (first * first - s * s)
 
 
+# --- recorded past ---------------------------------------------------------------------
+# Fitted to recorded data, a sub-env's x on [-W dt, 0] is its own recorded samples, stored
+# after the ring at rows M ... M + W (`fill_past`), cubic Hermite between them as on the ring;
+# before -W dt the first of them is held.
+@_hot_inline
+def _recorded_past_interval(s, W, inv_dt):
+    """(j, tau) of s <= 0 in the recorded past: the interval [t_j, t_j+1], -W <= j <= -1."""
+    u = s * inv_dt
+    if u <= -W:
+        return -W, 0.0
+    j = int(math.floor(u))
+    if j > -1:
+        j = -1
+    return j, u - j
+
+
+@_hot_inline
+def _recorded_past_value(hist, i, s, W, M, dt, inv_dt, n, out, o, derivative):
+    """x(s), x'(s) for s <= 0 from sub-env i's recorded past (see `fill_past`)."""
+    if s * inv_dt <= -W:
+        a = M
+        for l in range(n):
+            out[o + l] = hist[a, i, H_X, l]
+            if derivative:
+                out[o + n + l] = 0.0
+        return
+    j, tau = _recorded_past_interval(s, W, inv_dt)
+    a = M + W + j
+    b = a + 1
+    t2 = tau * tau
+    t3 = t2 * tau
+    h00 = 2 * t3 - 3 * t2 + 1
+    h10 = (t3 - 2 * t2 + tau) * dt
+    h01 = -2 * t3 + 3 * t2
+    h11 = (t3 - t2) * dt
+    for l in range(n):
+        out[o + l] = (h00 * hist[a, i, H_X, l] + h10 * hist[a, i, H_XDR, l]
+                      + h01 * hist[b, i, H_X, l] + h11 * hist[b, i, H_XDL, l])
+    if derivative:
+        d00 = (6 * t2 - 6 * tau) * inv_dt
+        d10 = 3 * t2 - 4 * tau + 1
+        d11 = 3 * t2 - 2 * tau
+        for l in range(n):
+            out[o + n + l] = (d00 * (hist[a, i, H_X, l] - hist[b, i, H_X, l])
+                              + d10 * hist[a, i, H_XDR, l] + d11 * hist[b, i, H_XDL, l])
+
+
+@_hot
+def _recorded_past_prefix(hist, i, s, W, M, dt, inv_dt, n, out, o0, o1):
+    """P0(s) = int_0^s x and P1(s) = int_0^s r x(r) dr for s < 0 from the recorded past."""
+    if s * inv_dt <= -W:
+        a = M
+        t_a = -W * dt
+        for l in range(n):
+            c = hist[a, i, H_X, l]
+            out[o0 + l] = hist[a, i, H_P0, l] + c * (s - t_a)
+            out[o1 + l] = hist[a, i, H_P1, l] + 0.5 * c * (s * s - t_a * t_a)
+        return
+    j, tau = _recorded_past_interval(s, W, inv_dt)
+    a = M + W + j
+    b = a + 1
+    t2 = tau * tau
+    t3 = t2 * tau
+    t4 = t3 * tau
+    t5 = t4 * tau
+    g00 = 0.5 * t4 - t3 + tau
+    g10 = 0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2
+    g01 = -0.5 * t4 + t3
+    g11 = 0.25 * t4 - t3 / 3.0
+    m00 = 0.4 * t5 - 0.75 * t4 + 0.5 * t2
+    m10 = 0.2 * t5 - 0.5 * t4 + t3 / 3.0
+    m01 = -0.4 * t5 + 0.75 * t4
+    m11 = 0.2 * t5 - 0.25 * t4
+    tj = j * dt
+    for l in range(n):
+        xa = hist[a, i, H_X, l]
+        xb = hist[b, i, H_X, l]
+        ma = hist[a, i, H_XDR, l] * dt
+        mb = hist[b, i, H_XDL, l] * dt
+        i0 = dt * (g00 * xa + g10 * ma + g01 * xb + g11 * mb)
+        i1 = tj * i0 + dt * dt * (m00 * xa + m10 * ma + m01 * xb + m11 * mb)
+        out[o0 + l] = hist[a, i, H_P0, l] + i0
+        out[o1 + l] = hist[a, i, H_P1, l] + i1
+
+
 # --- history buffer --------------------------------------------------------------------
 @_hot_inline
 def _hermite_interval(k, s, s_ref, inv_dt, tol_u, M):
@@ -521,7 +666,12 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
     sc = _fseg(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
     if s < -tol or (s <= tol and s_ref < 0.0):
-        _past_value(min(s, 0.0), pi, pf, out, o)
+        W = _dim(pi, D_PASTW)
+        if W > 0:
+            _recorded_past_value(hist, i, min(s, 0.0), W, M, dt, pf[sc + 4], n, out, o,
+                                 derivative)
+        else:
+            _past_value(min(s, 0.0), pi, pf, out, o)
         return
     if s < 0.0:
         s = 0.0
@@ -573,7 +723,11 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
     sc = _fseg(pi, FS_SCAL)
     dt = pf[sc]
     if s < 0.0:
-        _past_prefix(s, pi, pf, out, o0, o1)
+        W = _dim(pi, D_PASTW)
+        if W > 0:
+            _recorded_past_prefix(hist, i, s, W, M, dt, pf[sc + 4], n, out, o0, o1)
+        else:
+            _past_prefix(s, pi, pf, out, o0, o1)
         return
     if k == 0:
         for l in range(n):
@@ -672,6 +826,94 @@ def history_push(hist, i, k, x, dxl, dxr, pi, pf):
 
 
 # --- input u(t) ------------------------------------------------------------------------
+# A packed input row (`InputSignal.pack`, `signal_width`) holds, per channel, a constant, sines
+# and jumps of a piecewise-constant level; a recorded input adds a sampled part on a uniform
+# grid t_k = t0 + k ts (k < count): a cubic Hermite through values and slopes (mode 1), or
+# the value held from each sample to the next (mode 2, a zero-order hold), constant beyond its
+# ends, with its prefix integrals at the samples so that lookups and integrals are O(1).
+
+@_hot_inline
+def _table_offsets(so, p, KS, KJ, KT, m):
+    """(start of the sampled part, start of channel m's block) in a packed input row."""
+    tb = so + p * (1 + 3 * KS + 2 * KJ)
+    return tb, tb + 3 + m * (2 + 4 * KT)
+
+
+@_hot_inline
+def _table_value(sig, cb, KT, s, s_ref, t0, ts, inv_ts, tol_u):
+    """(u(s), u'(s)) of the sampled channel whose block starts at sig[cb]; tol_u is the
+    tolerance in units of ts."""
+    mode = sig[cb]
+    count = int(sig[cb + 1])
+    v0 = cb + 2
+    d0 = v0 + KT
+    u = (s - t0) * inv_ts
+    if mode == 2.0:
+        # zero-order hold, right-continuous: the latest sample at or before s; at a sample
+        # closer than tol, the side of s_ref
+        idx = int(math.floor(u + tol_u))
+        if s_ref < s and u + tol_u - idx < 2.0 * tol_u:
+            idx -= 1
+        idx = min(max(idx, 0), count - 1)
+        return sig[v0 + idx], 0.0
+    if count == 1 or u <= 0.0:
+        return sig[v0], 0.0
+    if u >= count - 1:
+        return sig[v0 + count - 1], 0.0
+    j = min(int(math.floor(u)), count - 2)
+    tau = u - j
+    t2 = tau * tau
+    t3 = t2 * tau
+    xa, xb = sig[v0 + j], sig[v0 + j + 1]
+    ma, mb = sig[d0 + j] * ts, sig[d0 + j + 1] * ts
+    value = ((2 * t3 - 3 * t2 + 1) * xa + (t3 - 2 * t2 + tau) * ma + (-2 * t3 + 3 * t2) * xb
+             + (t3 - t2) * mb)
+    slope = ((6 * t2 - 6 * tau) * (xa - xb) * inv_ts + (3 * t2 - 4 * tau + 1) * sig[d0 + j]
+             + (3 * t2 - 2 * tau) * sig[d0 + j + 1])
+    return value, slope
+
+
+@_hot_inline
+def _table_prefix(sig, cb, KT, s, t0, ts, inv_ts):
+    """(int_0^s u, int_0^s r u(r) dr) of the sampled channel whose block starts at sig[cb],
+    exact on its interpolant (the prefix integrals at the samples are stored from 0)."""
+    mode = sig[cb]
+    count = int(sig[cb + 1])
+    v0 = cb + 2
+    d0 = v0 + KT
+    p0 = d0 + KT
+    p1 = p0 + KT
+    last = t0 + (count - 1) * ts
+    if count == 1 or s <= t0:
+        c = sig[v0]
+        return sig[p0] + c * (s - t0), sig[p1] + 0.5 * c * (s * s - t0 * t0)
+    if s >= last:
+        c = sig[v0 + count - 1]
+        return (sig[p0 + count - 1] + c * (s - last),
+                sig[p1 + count - 1] + 0.5 * c * (s * s - last * last))
+    j = int(math.floor((s - t0) * inv_ts))
+    if j > count - 2:
+        j = count - 2
+    tj = t0 + j * ts
+    if mode == 2.0:
+        c = sig[v0 + j]
+        return sig[p0 + j] + c * (s - tj), sig[p1 + j] + 0.5 * c * (s * s - tj * tj)
+    tau = (s - tj) * inv_ts
+    t2 = tau * tau
+    t3 = t2 * tau
+    t4 = t3 * tau
+    t5 = t4 * tau
+    xa, xb = sig[v0 + j], sig[v0 + j + 1]
+    ma, mb = sig[d0 + j] * ts, sig[d0 + j + 1] * ts
+    # antiderivatives of the Hermite basis on [0, tau], and of tau times the basis
+    i0 = ts * ((0.5 * t4 - t3 + tau) * xa + (0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2) * ma
+               + (-0.5 * t4 + t3) * xb + (0.25 * t4 - t3 / 3.0) * mb)
+    i1 = tj * i0 + ts * ts * ((0.4 * t5 - 0.75 * t4 + 0.5 * t2) * xa
+                              + (0.2 * t5 - 0.5 * t4 + t3 / 3.0) * ma
+                              + (-0.4 * t5 + 0.75 * t4) * xb + (0.2 * t5 - 0.25 * t4) * mb)
+    return sig[p0 + j] + i0, sig[p1 + j] + i1
+
+
 @_hot_inline
 def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
     """u(s) at out[o:o+p] and u'(s) at out[o+p:o+2p] (only if `derivative`) from the packed
@@ -679,6 +921,7 @@ def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
     p = _dim(pi, D_P)
     KS = _dim(pi, D_KS)
     KJ = _dim(pi, D_KJ)
+    KT = _dim(pi, D_KT)
     tol = pf[_fseg(pi, FS_SCAL) + 1]
     if _dim(pi, D_UPAST) == 1 and (s < -tol or (s <= tol and s_ref < 0.0)):
         up0 = _fseg(pi, FS_UPAST)
@@ -709,6 +952,13 @@ def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
                 level = sig[jv0 + m * KJ + c]
             else:
                 break
+        if KT > 0:
+            tb, cb = _table_offsets(so, p, KS, KJ, KT, m)
+            if sig[cb] != 0.0:
+                ts, inv_ts = sig[tb + 1], sig[tb + 2]
+                tv, td = _table_value(sig, cb, KT, s, s_ref, sig[tb], ts, inv_ts, tol * inv_ts)
+                u += tv
+                du += td
         out[o + m] = u + level
         if derivative:
             out[o + p + m] = du
@@ -731,6 +981,7 @@ def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
     p = _dim(pi, D_P)
     KS = _dim(pi, D_KS)
     KJ = _dim(pi, D_KJ)
+    KT = _dim(pi, D_KT)
     has_past = _dim(pi, D_UPAST) == 1
     amp0 = so + p
     om0 = so + p + p * KS
@@ -785,6 +1036,12 @@ def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
             g_s = 0.5 * (s * s - tq * tq) if s > tq else 0.0
             g_0 = -0.5 * tq * tq if 0.0 > tq else 0.0
             i1 += dv * (g_s - g_0)
+        if KT > 0:
+            tb, cb = _table_offsets(so, p, KS, KJ, KT, m)
+            if sig[cb] != 0.0:
+                q0, q1 = _table_prefix(sig, cb, KT, s, sig[tb], sig[tb + 1], sig[tb + 2])
+                i0 += q0
+                i1 += q1
         out[o0 + m] = i0
         out[o1 + m] = i1
 
@@ -2113,3 +2370,30 @@ def eval_at_times(ks, hist, sig, pi, pf, theta, last, out_f, out_jac, work):
             out_f[a, l] = work[fo + l]
             for c in range(U):
                 out_jac[a, l, c] = jac[l, c]
+
+
+@_jit
+def residuals_of_actions(k, hist, i, sig, pi, pf, thetas, xdot, out, work):
+    """Delta(t_k, theta_a) (32) for each row theta_a of thetas (A, U) along sub-env i's stored
+    history, compared with the derivative xdot (n,); out (A, n), work scratch of
+    ``T*n + 2n + work_size`` floats. A recorded environment's switching function at the
+    actions of the sub-envs that step through the same data."""
+    n = _dim(pi, D_N)
+    U = _dim(pi, D_U)
+    dt = pf[_fseg(pi, FS_SCAL)]
+    pv = np.empty(max(_dim(pi, D_P_), 1))
+    delta = np.empty(n)
+    jac = np.empty((n, max(U, 1)))
+    for a in range(thetas.shape[0]):
+        residual_and_jacobian_at(k * dt, k, hist, i, sig, 0, pi, pf, thetas[a], 0, xdot, 0, pv,
+                                 delta, jac, work, 0)
+        for l in range(n):
+            out[a, l] = delta[l]
+
+
+@_jit
+def history_fill(hist, i, xs, slopes, pi, pf):
+    """Store a whole recorded trajectory as sub-env i's grid points 0 ... S: x = xs[k] and
+    x'(t_k-) = x'(t_k+) = slopes[k] (both (S+1, n)); the history must hold S + 1 points."""
+    for k in range(xs.shape[0]):
+        history_push(hist, i, k, xs[k], slopes[k], slopes[k], pi, pf)

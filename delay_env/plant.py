@@ -8,16 +8,15 @@ analysis and tests use it).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import core
 from .scenario_types import Scenario
-from .signals import InputSignal, realise_input
+from .signals import InputSignal, input_capacity, realise_input
 
-__all__ = ["Plant", "Trajectory", "simulate", "input_capacity", "METHODS"]
+__all__ = ["HistoryLookup", "Plant", "Trajectory", "simulate", "input_capacity", "METHODS"]
 
 #: integration methods: name -> core code
 METHODS = {"rk4": 0, "euler": 1}
@@ -26,21 +25,18 @@ METHODS = {"rk4": 0, "euler": 1}
 NOISE_BLOCK = 1024
 
 
+def refuse_model(scenario: Scenario) -> None:
+    """Raise `ScenarioError` when `scenario` cannot be simulated: a model of the plant's
+    structure (no dt, duration or true value of an unknown) can only be fitted to data."""
+    missing = scenario.missing_for_simulation
+    if missing:
+        from .scenario import ScenarioError
 
-
-def input_capacity(scenario: Scenario) -> tuple[int, int]:
-    """(sines, jumps) per channel that any realisation of the scenario's input fits in."""
-    spec = scenario.input
-    if spec.kind == "multisine":
-        return max((len(r) for r in spec.sine_amplitude), default=0), 0
-    if spec.kind == "smooth_random":
-        return int(spec.components), 0
-    if spec.kind == "step":
-        return 0, 1
-    if spec.kind == "piecewise_constant":
-        span = scenario.duration + scenario.h_max
-        return 0, int(math.ceil(span / (0.5 * spec.hold))) + 6
-    return 0, 0
+        raise ScenarioError(
+            scenario.origin, missing[0],
+            f"a model without {', '.join(missing)} cannot be simulated; fit it to data "
+            "(delay-id fit DATA --model MODEL, or the delay_env/Recorded-v0 environment)",
+        )
 
 
 class Plant:
@@ -73,6 +69,7 @@ class Plant:
         history: int | None = None,
         parallel: bool = False,
     ):
+        refuse_model(scenario)
         if method not in METHODS:
             raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
         if not (divergence_bound > 0):
@@ -90,7 +87,7 @@ class Plant:
         self.history_length = int(self.pi[self.pi[core.IS_DIMS] + core.D_M])
         self.hist = np.zeros((self.history_length, N, 5, n))
         self.kstep = np.zeros(N, dtype=np.int64)
-        self.signal_width = p * (1 + 3 * self.sines + 2 * self.jumps)
+        self.signal_width = core.signal_width(p, self.sines, self.jumps)
         self.sigs = np.zeros((N, max(self.signal_width, 1)))
         self.signals: list[InputSignal | None] = [None] * N
         self.noise_std = scenario.measurement.noise_std
@@ -155,19 +152,51 @@ class Plant:
         return float(self.kstep[i] * self.scenario.dt)
 
 
+@dataclass(frozen=True, eq=False)
+class HistoryLookup:
+    """A whole stored trajectory of sub-env 0 in the core's layout: what `Trajectory` reads
+    x(s), x'(s), f and d f / d theta from.
+
+    Attributes
+    ----------
+    hist : ndarray, shape (rows, 1, 5, n)
+        The history (`core.history_rows`), holding every grid point 0 ... last.
+    sig : ndarray, shape (width,)
+        The packed input row.
+    pi, pf : ndarray
+        The packed plant (`core.pack_plant`).
+    last : int
+        The last grid point stored.
+    work : ndarray
+        Scratch of the core's right-hand side.
+    signal : InputSignal
+        The input the row packs.
+    """
+
+    hist: np.ndarray
+    sig: np.ndarray
+    pi: np.ndarray
+    pf: np.ndarray
+    last: int
+    work: np.ndarray
+    signal: InputSignal
+
+
 @dataclass(eq=False)
 class Trajectory:
-    """A simulated episode on the dt grid (true, noise-free values).
+    """An episode on the dt grid: simulated (true, noise-free values) or recorded data.
 
     Attributes
     ----------
     t : ndarray, shape (S+1,)
     x, xdot : ndarray, shape (S+1, n)
-        xdot is the right derivative x'(t+).
+        xdot is the right derivative x'(t+) (recorded data: observed, or the centred fit).
     u, udot : ndarray, shape (S+1, p)
     w : ndarray, shape (S+1, n)
         The forcing W(t).
     truth : ndarray, shape (S+1, U)
+        The true unknowns (recorded data: the values the trajectory is analysed at).
+    lookup : HistoryLookup
     """
 
     scenario: Scenario
@@ -178,21 +207,20 @@ class Trajectory:
     udot: np.ndarray
     w: np.ndarray
     truth: np.ndarray
-    plant: Plant
+    lookup: HistoryLookup
 
     @property
     def signal(self) -> InputSignal:
-        return self.plant.signals[0]
+        return self.lookup.signal
 
     def at(self, s) -> tuple[np.ndarray, np.ndarray]:
         """x(s) and x'(s) at any times s <= t_end (initial function for s < 0); shapes (len, n)."""
         ss = np.atleast_1d(np.asarray(s, dtype=np.float64))
         n = self.scenario.states
         xs, dxs = np.empty((ss.size, n)), np.empty((ss.size, n))
-        last = int(self.plant.kstep[0])
+        lk = self.lookup
         for a, v in enumerate(ss):
-            core.history_value(self.plant.hist, 0, last, v, v + 1.0, self.plant.pi,
-                               self.plant.pf, xs[a], dxs[a])
+            core.history_value(lk.hist, 0, lk.last, v, v + 1.0, lk.pi, lk.pf, xs[a], dxs[a])
         return xs, dxs
 
     def rhs(self, theta=None, steps=None) -> tuple[np.ndarray, np.ndarray]:
@@ -208,9 +236,8 @@ class Trajectory:
         ks = np.arange(self.t.size, dtype=np.int64) if steps is None else np.asarray(steps, np.int64)
         f = np.zeros((ks.size, sc.states))
         jac = np.zeros((ks.size, sc.states, U))
-        core.eval_at_times(ks, self.plant.hist, self.plant.sigs[0], self.plant.pi,
-                           self.plant.pf, theta, int(self.plant.kstep[0]), f, jac,
-                           self.plant.work[0])
+        lk = self.lookup
+        core.eval_at_times(ks, lk.hist, lk.sig, lk.pi, lk.pf, theta, lk.last, f, jac, lk.work)
         return f, jac
 
     def residual(self, theta=None, steps=None) -> np.ndarray:
@@ -258,9 +285,11 @@ def simulate(
     idx = np.arange(steps + 1) % M
     x = plant.hist[idx, 0, core.H_X].copy()
     xdot = plant.hist[idx, 0, core.H_XDR].copy()
+    lookup = HistoryLookup(plant.hist, plant.sigs[0], plant.pi, plant.pf, int(plant.kstep[0]),
+                           plant.work[0], plant.signals[0])
     return Trajectory(
         scenario, rows[:, lay.t][:, 0].copy(), x, xdot, rows[:, lay.u].copy(),
-        rows[:, lay.udot].copy(), rows[:, lay.w].copy(), rows[:, lay.truth].copy(), plant,
+        rows[:, lay.udot].copy(), rows[:, lay.w].copy(), rows[:, lay.truth].copy(), lookup,
     )
 
 
