@@ -118,6 +118,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from .scenario_types import (
+    DataSpec,
     Entry,
     Forcing,
     Initial,
@@ -155,6 +156,7 @@ TOP_KEYS = (
     "initial",
     "measurement",
     "unknown",
+    "data",
 )
 SINE_KEYS = ("mean", "amplitude", "omega", "phase")
 TABLE_KEYS = ("t", "value")
@@ -174,6 +176,9 @@ INITIAL_KEYS = ("past", "x0")
 MEASUREMENT_KEYS = ("xdot", "noise_std")
 UNKNOWN_PARAM_KEYS = ("guess", "min", "max")
 UNKNOWN_KERNEL_KEYS = ("grid", "min", "max", "guess")
+DATA_KEYS = ("file", "columns", "dt", "hold", "gap")
+#: roles of data columns (``[data] columns`` keys)
+COLUMN_ROLE = re.compile(r"t|(x|xdot|u|udot)(0|[1-9][0-9]*)|truth_[A-Za-z_][A-Za-z0-9_]*")
 
 _BUILTIN_PREFIX = "builtin:"
 
@@ -282,9 +287,12 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     out: dict[str, Any] = {"name": s.name}
     if s.description:
         out["description"] = s.description
-    out.update(dt=s.dt, duration=s.duration, states=s.states, inputs=s.inputs)
-    if s.params:
-        out["params"] = {p.name: _param_to_toml(p) for p in s.params}
+    out.update({key: getattr(s, key) for key in ("dt", "duration") if math.isfinite(getattr(s, key))})
+    out.update(states=s.states, inputs=s.inputs)
+    # a hidden parameter (a model's unknown, or a masked scenario's) has no value to write
+    params = {p.name: _param_to_toml(p) for p in s.params if p.kind != "unknown"}
+    if params:
+        out["params"] = params
     if s.terms:
         out["terms"] = [_term_to_toml(term) for term in s.terms]
     if s.kernels:
@@ -292,12 +300,15 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     if s.forcing is not None:
         f = s.forcing
         out["forcing"] = {"amplitude": list(f.amplitude), "omega": f.omega, "phase": f.phase}
-    out["input"] = _input_to_toml(s.input)
-    if s.initial is not None:
+    if s.input.kind != "recorded":  # a model bound to data takes u from the data
+        out["input"] = _input_to_toml(s.input)
+    if s.initial is not None and s.initial.given:
         out["initial"] = _initial_to_toml(s.initial)
     out["measurement"] = {"xdot": s.measurement.xdot, "noise_std": s.measurement.noise_std}
     if s.unknowns:
         out["unknown"] = {u.name: _unknown_to_toml(u) for u in s.unknowns}
+    if s.data is not None:
+        out["data"] = _data_to_toml(s.data)
     return out
 
 
@@ -387,6 +398,7 @@ class _Parser:
         self.params: dict[str, Param] = {}
         self.kernel_names: set[str] = set()
         self.used: set[str] = set()  # parameters some matrix entry or delay refers to
+        self.hidden: set[str] = set()  # unknowns without a value in [params] (a model)
         self.delay_uses: dict[str, str] = {}  # parameter used as a delay -> where first
         # n and p once known, and what fixed them (for messages)
         self.n: int | None = None
@@ -499,13 +511,17 @@ class _Parser:
     # -- the scenario --------------------------------------------------------------------------
 
     def scenario(self, data: Any, text: str = "") -> Scenario:
-        top = self.table(data, "", TOP_KEYS, required=("name", "dt", "duration"))
+        top = self.table(data, "", TOP_KEYS, required=("name",))
         name = self.name(top["name"])
         description = self.string(top.get("description", ""), "description")
-        dt = self.number(top["dt"], "dt", above=0.0, what="a number > 0 (seconds)")
-        duration = self.number(
-            top["duration"], "duration", above=0.0, what="a number > 0 (seconds)"
-        )
+        # a model fitted to data may leave dt and duration to the data (NaN here)
+        dt = duration = math.nan
+        if "dt" in top:
+            dt = self.number(top["dt"], "dt", above=0.0, what="a number > 0 (seconds)")
+        if "duration" in top:
+            duration = self.number(
+                top["duration"], "duration", above=0.0, what="a number > 0 (seconds)"
+            )
         if dt > duration:
             self.fail("dt", f"{_show(dt)} is longer than duration ({_show(duration)})")
         if duration / dt > MAX_STEPS:
@@ -514,6 +530,7 @@ class _Parser:
 
         self.kernel_names = self.collect_kernel_names(top.get("kernels", []))
         self.params = self.parse_params(top.get("params", {}))
+        self.add_hidden_unknowns(top.get("unknown", {}))
         if "states" in top:
             self.n = self.size(top["states"], "states", at_least=1)
             self.n_from = "states"
@@ -539,9 +556,10 @@ class _Parser:
 
         forcing = self.forcing(top["forcing"], n) if "forcing" in top else None
         input_spec = self.input(top["input"], p) if "input" in top else InputSpec()
-        initial = self.initial(top.get("initial", {}), n)
+        initial = self.initial(top.get("initial", {}), n, given="initial" in top)
         measurement = self.measurement(top.get("measurement", {}))
         unknowns = self.unknowns(top.get("unknown", {}), kernels)
+        data_spec = self.data(top["data"]) if "data" in top else None
         return Scenario(
             name=name,
             dt=dt,
@@ -557,6 +575,7 @@ class _Parser:
             measurement=measurement,
             unknowns=unknowns,
             description=description,
+            data=data_spec,
             source=text,
             origin=self.source,
         )
@@ -610,6 +629,17 @@ class _Parser:
             params[name] = self.param(name, raw, where)
         return params
 
+    def add_hidden_unknowns(self, value: Any) -> None:
+        """An unknown of a model needs no value in ``[params]`` (there is no truth): it becomes
+        a parameter of kind ``"unknown"``."""
+        if not isinstance(value, Mapping):
+            return  # reported when the unknowns are parsed
+        for name in value:
+            if isinstance(name, str) and IDENTIFIER.fullmatch(name) and name not in self.params \
+                    and name not in self.kernel_names:
+                self.params[name] = Param(name, kind="unknown", value=math.nan)
+                self.hidden.add(name)
+
     def param(self, name: str, raw: Any, where: str) -> Param:
         if _is_number(raw):
             return Param(name, value=self.number(raw, where))
@@ -639,6 +669,8 @@ class _Parser:
     def check_delay_param(self, param: Param, use: str) -> None:
         where = _join("params", param.name)
         role = f"used as a delay ({use})"
+        if param.kind == "unknown":
+            return  # no value: its bounds are checked with the unknown
         if param.kind == "constant":
             if param.value < 0:
                 self.fail(where, f"{role} but its value {_show(param.value)} is negative")
@@ -908,7 +940,7 @@ class _Parser:
             out.append(tuple(self.number(v, f"{where}[{j}]") for j, v in enumerate(row)))
         return tuple(out)
 
-    def initial(self, value: Any, n: int) -> Initial:
+    def initial(self, value: Any, n: int, given: bool = True) -> Initial:
         self.table(value, "initial", INITIAL_KEYS)
         past = value.get("past", [0.0] * n)
         if isinstance(past, Mapping):
@@ -938,7 +970,7 @@ class _Parser:
             x0 = self.vector(value["x0"], "initial.x0", n, "states")
         else:
             x0 = past_x[-1]
-        return Initial(past_x=past_x, x0=x0, past_t=past_t)
+        return Initial(past_x=past_x, x0=x0, past_t=past_t, given=given)
 
     def measurement(self, value: Any) -> Measurement:
         self.table(value, "measurement", MEASUREMENT_KEYS)
@@ -950,6 +982,34 @@ class _Parser:
         )
         return Measurement(xdot=xdot, noise_std=noise)
 
+    # -- [data] --------------------------------------------------------------------------------
+
+    def data(self, value: Any) -> DataSpec:
+        self.table(value, "data", DATA_KEYS, required=("file",))
+        file = self.string(value["file"], "data.file")
+        if not file or "\0" in file:
+            self.fail("data.file", f"{_show(file)} is not a file name")
+        if not os.path.isabs(file) and self.source not in ("<dict>",) and not \
+                self.source.startswith(_BUILTIN_PREFIX):
+            file = os.path.join(os.path.dirname(self.source), file)
+        columns = value.get("columns", {})
+        if not isinstance(columns, Mapping):
+            self.fail("data.columns", f"expected a table role = \"column\", got {_show(columns)}")
+        pairs = []
+        for role, column in columns.items():
+            where = _join("data.columns", role)
+            if not isinstance(role, str) or not COLUMN_ROLE.fullmatch(role):
+                self.fail(where, "not a column role (t, x0.., xdot0.., u0.., udot0.., truth_NAME)")
+            pairs.append((role, self.string(column, where)))
+        dt = None
+        if "dt" in value:
+            dt = self.number(value["dt"], "data.dt", above=0.0, what="a number > 0 (seconds)")
+        hold = value.get("hold", "auto")
+        if not (isinstance(hold, bool) or hold == "auto"):
+            self.fail("data.hold", f'expected "auto", true or false, got {_show(hold)}')
+        gap = self.number(value.get("gap", 1.5), "data.gap", above=1.0, what="a number > 1 (steps)")
+        return DataSpec(file=file, columns=tuple(pairs), dt=dt, hold=hold, gap=gap)
+
     # -- [unknown] -----------------------------------------------------------------------------
 
     def unknowns(self, value: Any, kernels: tuple[Kernel, ...]) -> tuple[Unknown, ...]:
@@ -959,12 +1019,13 @@ class _Parser:
         out = []
         for name, raw in value.items():
             where = _join("unknown", name)
-            if name in self.params:
+            if name in self.params and not (name in self.hidden and name not in self.used):
                 out.append(self.unknown_param(self.params[name], raw, where))
             elif name in by_name:
                 out.append(self.unknown_kernel(by_name[name], raw, where))
             else:
-                params = ", ".join(self.params) or "none"
+                # (a model's unknown needs no value in [params], but some term must use it)
+                params = ", ".join(p for p in self.params if p not in self.hidden) or "none"
                 named = ", ".join(by_name) or "none"
                 self.fail(where, f"not a parameter ({params}) or a named kernel ({named})")
         return tuple(out)
@@ -998,6 +1059,8 @@ class _Parser:
             if low < 0:
                 self.fail(f"{where}.min", f"{_show(low)} is negative, but {param.name} is a delay")
             self.history(f"{where}.max", high)
+        if param.kind == "unknown":
+            return Unknown(param.name, low, high, guess)  # a model: no truth to check
         if param.kind == "constant":
             truth = (param.value, param.value)
         elif param.kind == "sine":
@@ -1115,6 +1178,16 @@ def _initial_to_toml(initial: Initial) -> dict[str, Any]:
     else:
         past = list(initial.past_x[0])
     return {"past": past, "x0": list(initial.x0)}
+
+
+def _data_to_toml(spec: DataSpec) -> dict[str, Any]:
+    out: dict[str, Any] = {"file": spec.file}
+    if spec.columns:
+        out["columns"] = dict(spec.columns)
+    if spec.dt is not None:
+        out["dt"] = spec.dt
+    out.update(hold=spec.hold, gap=spec.gap)
+    return out
 
 
 def _unknown_to_toml(u: Unknown) -> dict[str, Any]:

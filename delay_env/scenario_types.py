@@ -164,11 +164,32 @@ class InputSpec:
 class Initial:
     """x for t <= 0: `past_x` is one row (a constant) when `past_t` is empty, else samples at
     `past_t` (increasing, last one 0), linear between and constant before the first; `x0` is
-    x(0), which may differ from the past's value at 0."""
+    x(0), which may differ from the past's value at 0. `given` is False when the file left
+    ``[initial]`` out (the default: zeros); fitted to data, a model then takes the data's
+    first window as its initial function (`delay_env.recorded`)."""
 
     past_x: tuple[tuple[float, ...], ...]
     x0: tuple[float, ...]
     past_t: tuple[float, ...] = ()
+    #: whether the file gave ``[initial]`` (not part of ``==``: the same initial function)
+    given: bool = field(default=True, compare=False)
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """The ``[data]`` table of a model: the recorded samples it is fitted to.
+
+    `file` is resolved against the model file's folder; `columns` maps a role (``t``, ``x0``,
+    ``u0``, ...) to the file's column name; `dt` is the grid the samples are resampled onto
+    (None: their median step); `hold` says whether inputs are held between samples
+    (``"auto"``, True or False); `gap` is the longest interval, in steps, that is interpolated
+    across rather than counted as missing."""
+
+    file: str
+    columns: tuple[tuple[str, str], ...] = ()
+    dt: float | None = None
+    hold: str | bool = "auto"
+    gap: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -218,6 +239,8 @@ class Scenario:
     measurement: Measurement = field(default_factory=Measurement)
     unknowns: tuple[Unknown, ...] = ()
     description: str = ""
+    #: the recorded samples a model is fitted to (``[data]``), or None
+    data: DataSpec | None = None
     #: the file's text (empty when built from a dict); kept for logs
     source: str = field(default="", compare=False)
     #: where the file came from ("builtin:example1", a path, or "<dict>")
@@ -253,6 +276,21 @@ class Scenario:
     def n_steps(self) -> int:
         """Steps per episode: the env truncates after this many."""
         return max(1, int(round(self.duration / self.dt)))
+
+    @property
+    def missing_for_simulation(self) -> list[str]:
+        """What a simulation of this scenario lacks (empty: it can be simulated): ``dt``,
+        ``duration`` or the true value of an unknown. A model of the plant's structure alone
+        (no truth) can only be fitted to data."""
+        missing = [key for key in ("dt", "duration") if not math.isfinite(getattr(self, key))]
+        hidden = {u.name for u in self.unknowns if u.kind == "param"}
+        missing += [f"params.{p.name}" for p in self.params if p.kind == "unknown" and p.name in hidden]
+        return missing
+
+    @property
+    def is_model(self) -> bool:
+        """Whether this is a model to fit to data only (see `missing_for_simulation`)."""
+        return bool(self.missing_for_simulation)
 
     def delay_params(self) -> set[str]:
         """Names of the parameters used as a delay somewhere."""

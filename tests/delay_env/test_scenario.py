@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import delay_env
 from delay_env.scenario import (
     ScenarioError,
     list_builtin_scenarios,
@@ -471,11 +472,50 @@ def test_to_dict_is_plain_toml_data():
 def test_to_dict_of_a_masked_scenario_hides_the_truth():
     masked = load_scenario(base()).masked()
     d = scenario_to_dict(masked)
-    assert math.isnan(d["params"]["h"]) and all(
+    # a hidden parameter has no value to write (a model's unknown); a hidden kernel weight NaN
+    assert "h" not in d["params"] and all(
         math.isnan(v) for v in d["kernels"][0]["weight"]["value"]
     )
     assert d["params"]["a"] == -1.0
-    assert error_of(d).where == "params.h"
+    assert error_of(d).where.startswith("kernels[0].weight.value")
+
+
+def test_a_model_leaves_dt_duration_and_the_truth_to_the_data():
+    """dt, duration and an unknown's value may be left out: a model of the plant's structure,
+    which loads, writes back, and is refused for simulation with the reason."""
+    d = base()
+    for key in ("dt", "duration"):
+        del d[key]
+    del d["params"]["h"]
+    model = load_scenario(d)
+    assert math.isnan(model.dt) and math.isnan(model.duration) and model.is_model
+    assert model.param("h").kind == "unknown"
+    assert model.missing_for_simulation == ["dt", "duration", "params.h"]
+    assert load_scenario(scenario_to_dict(model)) == model
+    with pytest.raises(ScenarioError) as info:
+        delay_env.DelayIdEnv(model)
+    assert info.value.where == "dt" and "fit it to data" in str(info.value)
+    assert len(str(info.value).splitlines()) == 1
+
+
+def test_the_data_table_is_checked_and_resolved_next_to_the_model(tmp_path):
+    path = write(tmp_path, EXAMPLE1_DOC + '\n[data]\nfile = "run1.csv"\n')
+    assert load_scenario(path).data.file == str(tmp_path / "run1.csv")
+    d = base()
+    d["data"] = {"file": "run1.csv", "columns": {"t": "Time", "x0": "temp"}, "hold": True}
+    spec = load_scenario(d).data
+    assert spec.file == "run1.csv" and dict(spec.columns) == {"t": "Time", "x0": "temp"}
+    assert spec.hold is True and spec.gap == 1.5 and spec.dt is None
+    for edit, where in (
+        ({"file": 3}, "data.file"),
+        ({}, "data.file"),
+        ({"file": "a.csv", "columns": {"y0": "temp"}}, "data.columns.y0"),
+        ({"file": "a.csv", "hold": "sometimes"}, "data.hold"),
+        ({"file": "a.csv", "gap": 1.0}, "data.gap"),
+        ({"file": "a.csv", "dt": -1.0}, "data.dt"),
+        ({"file": "a.csv", "sep": ";"}, "data.sep"),
+    ):
+        assert error_of({**base(), "data": edit}).where == where, edit
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -596,7 +636,7 @@ DELETE = object()
 # (edit of base(), the error's where, a piece of its reason)
 ERRORS = [
     # required keys, unknown keys, types
-    (_set("dt", DELETE), "dt", "required key is missing"),
+    (_set("name", DELETE), "name", "required key is missing"),
     (_set("duraton", 3.0), "duraton", "did you mean 'duration'"),
     (_set("unknowns", {}), "unknowns", "did you mean 'unknown'"),
     (_set("terms[0].dealy", 1.0), "terms[0].dealy", "did you mean 'delay'"),
@@ -785,9 +825,9 @@ def _zeros(n: int) -> list[list[float]]:
 
 
 def _delete_required(d, draw, s):
-    key = draw(st.sampled_from(["name", "dt", "duration"]))
-    del d[key]
-    return key
+    # (dt and duration may be left out: the file is then a model, fitted to data)
+    del d["name"]
+    return "name"
 
 
 def _unknown_top_key(d, draw, s):
