@@ -35,22 +35,13 @@ import pytest
 import delay_env
 from delay_env import load_scenario, scenario_to_dict, simulate
 
-try:
-    from .reference_solutions import (
-        constant_delay_breakpoints,
-        kernel_integral,
-        observed_order,
-        solve_method_of_steps,
-        varying_delay_breakpoints,
-    )
-except ImportError:  # rootdir-relative imports (pytest's default "prepend" mode)
-    from reference_solutions import (
-        constant_delay_breakpoints,
-        kernel_integral,
-        observed_order,
-        solve_method_of_steps,
-        varying_delay_breakpoints,
-    )
+from reference_solutions import (
+    constant_delay_breakpoints,
+    kernel_integral,
+    observed_order,
+    solve_method_of_steps,
+    varying_delay_breakpoints,
+)
 
 DATA = Path(__file__).parents[1] / "data" / "example1_exact.json"
 SHARED = Path(__file__).parents[2].parent / "shared" / "reference" / "example1_exact.json"
