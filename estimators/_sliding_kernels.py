@@ -228,11 +228,72 @@ def _implicit_step(delta, jac, rows, rate, dt, U, step_out, mat, rhs):
         step_out[c] = max(-bound, min(bound, s))
 
 
+@_hot
+def centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, buf):
+    """The centred smoothing differentiator of half-width q (the paper's footnote 5).
+
+    Once x_k is stored, the local polynomial fit (Savitzky-Golay) over x_k-2q ... x_k gives x
+    and x' at the centre t_k-q, which replace the provisional values stored there; at k = 2q
+    the points 0 ... q-1 get the fit's values at their own places (one-sided, from x_0 ...
+    x_2q). Then the prefix integrals from the first changed point to k are recomputed.
+
+    coef_d, coef_s (2q+1,): the fit's x' (per second) and x at the centre as weights of the
+    window's samples, oldest first; edge_d, edge_s (q, 2q+1): the same at points 0 ... q-1;
+    buf scratch of 2 (q + 1) n floats. Returns the first grid point that changed."""
+    lo = k - 2 * q
+    edges = k == 2 * q
+    for l in range(n):
+        xd = 0.0
+        xs = 0.0
+        for a in range(2 * q + 1):
+            v = hist[(lo + a) % M, i, 0, l]
+            xd += coef_d[a] * v
+            xs += coef_s[a] * v
+        buf[l] = xs
+        buf[n + l] = xd
+        if edges:
+            for m in range(q):
+                xd = 0.0
+                xs = 0.0
+                for a in range(2 * q + 1):
+                    v = hist[a % M, i, 0, l]
+                    xd += edge_d[m, a] * v
+                    xs += edge_s[m, a] * v
+                buf[2 * n * (m + 1) + l] = xs
+                buf[2 * n * (m + 1) + n + l] = xd
+    c = (k - q) % M
+    for l in range(n):
+        hist[c, i, 0, l] = buf[l]
+        hist[c, i, 1, l] = buf[n + l]
+        hist[c, i, 2, l] = buf[n + l]
+        if edges:
+            for m in range(q):
+                hist[m % M, i, 0, l] = buf[2 * n * (m + 1) + l]
+                hist[m % M, i, 1, l] = buf[2 * n * (m + 1) + n + l]
+                hist[m % M, i, 2, l] = buf[2 * n * (m + 1) + n + l]
+    first = 0 if edges else k - q
+    for r in range(max(first, 1), k + 1):
+        a = (r - 1) % M
+        b = r % M
+        ta = (r - 1) * dt
+        for l in range(n):
+            xa = hist[a, i, 0, l]
+            ma = hist[a, i, 2, l] * dt
+            xb = hist[b, i, 0, l]
+            mb = hist[b, i, 1, l] * dt
+            # exact integrals of the cubic Hermite over [t_r-1, t_r], as `core.history_push`
+            i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * xb - mb / 12.0)
+            i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * xb - mb / 20.0)
+            hist[b, i, 3, l] = hist[a, i, 3, l] + i0
+            hist[b, i, 4, l] = hist[a, i, 4, l] + i1
+    return first
+
+
 @_jit
 def sliding_mode_update(
     x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
     law, disc, eps, low, high, row_cols, x0, dt, work, delta_out, samples, spacing,
-    alpha, ebar, gbar, central,
+    alpha, ebar, gbar, q, coef_d, coef_s, edge_d, edge_s,
 ):
     """One observation for every sub-env: push it into the history, then update theta.
 
@@ -249,9 +310,12 @@ def sliding_mode_update(
         ebar <- (1 - alpha) ebar + alpha e, gbar likewise, and the law uses ebar + gbar theta and
         gbar: measurement noise averages out without the lag a filter on x would add.
         alpha = 1: no filter.
-    central : x' is not measured; xd_obs holds a one-sided difference, replaced at the previous
-        grid point by the central difference once the next x is known, and the switching
-        function is evaluated one step back.
+    x0 : (N, n) each sub-env's known x(0) (Algorithm C's x(0) of (55)).
+    q, coef_d, coef_s, edge_d, edge_s : x' is not measured and comes from the centred smoothing
+        differentiator of half-width q (`centred_derivative`; q = 0: x' is measured or not
+        needed). xd_obs then holds a provisional one-sided difference, replaced at t_k-q by the
+        centred fit once x_k is known, and the switching function is evaluated at t_k-q: the
+        shifted system (31) of the paper's footnote 5. The first 2q steps hold the estimate.
     Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
     """
     N = x_obs.shape[0]
@@ -283,8 +347,9 @@ def sliding_mode_update(
     tflat = theta.reshape(-1)
     sflat = sigs.reshape(-1)
     sw = sigs.shape[1]
-    M = hist.shape[0]
-    shift = 1 if central else 0
+    M = _dim(pi, core.D_M)
+    shift = q
+    fit = np.empty(2 * (q + 1) * n)
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
@@ -295,17 +360,13 @@ def sliding_mode_update(
         for l in range(n):
             wflat[xo + l] = x_obs[i, l]
             wflat[xo + n + l] = xd_obs[i, l]
-        if central and k >= 2:
-            # x' not measured: x'(t_k-1) = (x_k - x_k-2) / (2 dt), second order and without
-            # lag, replaces the provisional one-sided value at k-1; the switching function is
-            # then evaluated one step back (the shifted system of the paper's footnote 5)
-            a1 = (k - 1) % M
-            a2 = (k - 2) % M
-            for l in range(n):
-                central_d = (x_obs[i, l] - hist[a2, i, 0, l]) / (2.0 * dt)
-                hist[a1, i, 1, l] = central_d
-                hist[a1, i, 2, l] = central_d
         history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
+        if q > 0:
+            if k < 2 * q:
+                continue  # the centred fit needs x_0 ... x_2q: hold the estimate
+            # (31): x and x' known at t - tau, tau = q dt; the switching function is evaluated
+            # there (the shifted system of the paper's footnote 5): no lag, so no delay bias
+            centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, fit)
         if law == LAW_B:
             # (45)-(49): each equation j with its own copies h_ij of the delays
             for c in range(U):
@@ -383,7 +444,7 @@ def sliding_mode_update(
             tm = km * dt
             bm = km % M
             if law == LAW_C:
-                integral_residual(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U, x0, pv,
+                integral_residual(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U, x0[i], pv,
                                   delta, jac, wflat, wo)
             else:
                 for l in range(n):
@@ -446,3 +507,26 @@ def levant_differentiator(x_obs, z, C, dt, out):
             z[i, l, 0] += dt * v
             z[i, l, 1] += -dt * 1.1 * c * s
             out[i, l] = z[i, l, 1]
+
+
+@_jit
+def integral_residuals_along(ks, hist, sig, pi, pf, theta, x0, out, out_jac, work):
+    """Algorithm C's switching function (55) and its sensitivity (57) at the grid steps ks (K,)
+    of a stored trajectory of sub-env 0 (the history holds all of it): out (K, n) = Delta~,
+    out_jac (K, n, U) = d Delta~ / d theta, theta (U,), x0 (n,) its x(0); work scratch of
+    8 (n + p) floats. Differences of two steps are the equation error integrated over the
+    span between them (`estimators.uncertainty`)."""
+    n = out.shape[1]
+    U = theta.shape[0]
+    dt = pf[core._fseg(pi, core.FS_SCAL)]
+    pv = np.empty(max(_dim(pi, core.D_P_), 1))
+    delta = np.empty(n)
+    jac = np.empty((n, max(U, 1)))
+    for a in range(ks.shape[0]):
+        k = ks[a]
+        integral_residual(k * dt, k, hist, 0, sig, 0, pi, pf, theta, 0, x0, pv, delta, jac,
+                          work, 0)
+        for j in range(n):
+            out[a, j] = delta[j]
+            for c in range(U):
+                out_jac[a, j, c] = jac[j, c]

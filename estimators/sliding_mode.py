@@ -41,11 +41,12 @@ of x, and it moves at that speed where the data are most informative. The defaul
 min(1, n/U)^2 per second for n equations and U unknowns.
 
 **Without x'.** When the scenario does not measure x', Algorithms A and B use a derivative
-source (``differentiator``): ``"central"`` (default: the central difference at the previous grid
-point, with the switching function evaluated one step back, like the shifted system of the
-paper's footnote 5), ``"difference"`` (backward difference, first-order low-pass with time
-constant ``filter_time``) or ``"levant"`` (Levant's robust exact differentiator, with
-``levant_c`` bounding |x''|). Algorithm C needs none.
+source (``differentiator``): ``"savgol"`` (default: a centred Savitzky-Golay fit over a window
+of 2 tau, which knows x' at t - tau, not at t; the laws then run on the shifted system (31) of
+the paper's footnote 5: the switching function is evaluated at t - tau), ``"central"`` (the
+same with tau = dt, the central difference), ``"difference"`` (backward difference,
+first-order low-pass with time constant ``filter_time``) or ``"levant"`` (Levant's robust exact
+differentiator, with ``levant_c`` bounding |x''|). Algorithm C needs none.
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from delay_env import core
-from delay_env.plant import input_capacity
+from delay_env.recorded import fill_recorded_pasts, recorded_past_points
+from delay_env.signals import pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
 
 from . import _sliding_kernels as kern
@@ -65,7 +67,33 @@ from .base import Estimator, NotApplicable, ObservationError, register
 __all__ = ["SlidingModeEstimator", "AlgorithmA", "AlgorithmB", "AlgorithmC", "DistributedDelay"]
 
 _DISCRETIZATIONS = {"explicit": kern.EXPLICIT, "implicit": kern.IMPLICIT, "saturated": kern.SATURATED}
-_DIFFERENTIATORS = ("central", "difference", "levant")
+_DIFFERENTIATORS = ("savgol", "central", "difference", "levant")
+#: centred differentiators: the switching function is evaluated at t - tau (31)
+_CENTRED = ("savgol", "central")
+#: the Savitzky-Golay half-width, samples, when the model states noise and suggests no window:
+#: a short fit, since the residual filter averages the linearised switching function anyway
+NOISY_SAVGOL_HALF_WIDTH = 2
+
+
+def centred_coefficients(q: int, order: int, dt: float):
+    """The weights of the centred Savitzky-Golay fit of half-width q and polynomial `order`
+    over x_k-2q ... x_k: x' (per second) and x at the centre, shape (2q+1,) each, and at the
+    points 0 ... q-1 of a window starting at 0 (one-sided), shape (q, 2q+1) each. Weights
+    below 1e-12 of the largest are rounded to 0 (q = 1, order 2 is then exactly the central
+    difference (x_k - x_k-2) / (2 dt))."""
+    from scipy.signal import savgol_coeffs
+
+    width = 2 * q + 1
+    order = min(order, width - 1)
+
+    def weights(deriv, pos):
+        c = savgol_coeffs(width, order, deriv=deriv, delta=dt, pos=pos, use="dot")
+        return np.where(np.abs(c) < 1e-12 * np.abs(c).max(), 0.0, c)
+
+    coef_d, coef_s = weights(1, q), weights(0, q)
+    edge_d = np.array([weights(1, m) for m in range(q)]).reshape(q, width)
+    edge_s = np.array([weights(0, m) for m in range(q)]).reshape(q, width)
+    return coef_d, coef_s, edge_d, edge_s
 
 
 class SlidingModeEstimator(Estimator):
@@ -91,11 +119,14 @@ class SlidingModeEstimator(Estimator):
         Seconds over which the sensitivity scale of the normalised gains decays. None:
         max(5 s, 2 h_max): slow enough that an estimate stops moving when the excitation
         dies out (then only noise would drive it).
-    differentiator : {"central", "difference", "levant"}
-        Derivative source when x' is not observed (Algorithm C ignores it): ``"central"``
-        (x_k+1 - x_k-1) / (2 dt) with the switching function evaluated one step back (second
-        order, no lag), ``"difference"`` (backward difference, low-pass ``filter_time``: lags,
-        which biases delays), or ``"levant"``.
+    differentiator : {"savgol", "central", "difference", "levant"}
+        Derivative source when x' is not observed (Algorithm C ignores it). ``"savgol"``
+        (default): the centred Savitzky-Golay fit over ``savgol_window`` seconds, x and x' at
+        the window's centre t - tau (tau half the window), with the switching function
+        evaluated there: the shifted system (31) of the paper's footnote 5, no lag and so no
+        delay bias, at the price of estimates tau late. ``"central"``: the same with the
+        shortest window, (x_k+1 - x_k-1) / (2 dt), tau = dt. ``"difference"`` (backward
+        difference, low-pass ``filter_time``: lags, which biases delays), or ``"levant"``.
     filter_time : float
         Low-pass time constant of ``"difference"``, seconds (0: none).
     levant_c : float, optional
@@ -111,6 +142,14 @@ class SlidingModeEstimator(Estimator):
         (Delta(theta) ~ e + G theta, e and G averaged exponentially): measurement noise
         averages out, and unlike a filter on x it adds no lag (no delay bias). None: 0 for
         noise-free measurements, else 0.1 s (the model states the noise level). 0: off.
+    savgol_window : float, optional
+        Seconds spanned by the ``"savgol"`` fit (2 tau; rounded to an odd number of samples,
+        at least 3). None: the window the model suggests (recorded data: chosen from their
+        noise level), else 2 dt without measurement noise (the central difference) and
+        2 `NOISY_SAVGOL_HALF_WIDTH` dt with it.
+    savgol_order : int
+        Degree of the ``"savgol"`` polynomial (2: the derivative's error grows as tau^2 times
+        the third derivative of x).
     """
 
     #: the law used by the compiled update
@@ -127,11 +166,13 @@ class SlidingModeEstimator(Estimator):
         discretization: str = "implicit",
         boundary_layer: float | None = None,
         scale_memory: float | None = None,
-        differentiator: str = "central",
+        differentiator: str = "savgol",
         filter_time: float = 0.0,
         levant_c: float | None = None,
         window: float | None = None,
         residual_filter: float | None = None,
+        savgol_window: float | None = None,
+        savgol_order: int = 2,
     ):
         self.gain = gain
         self.rate = rate
@@ -143,6 +184,8 @@ class SlidingModeEstimator(Estimator):
         self.levant_c = levant_c
         self.window = window
         self.residual_filter = residual_filter
+        self.savgol_window = savgol_window
+        self.savgol_order = savgol_order
 
     @classmethod
     def _unit_test_params(cls) -> Iterable[dict[str, Any]]:
@@ -182,6 +225,30 @@ class SlidingModeEstimator(Estimator):
                 raise ValueError(f"{self.name}: {label} must be > 0, got {v!r}")
         if self.filter_time < 0:
             raise ValueError(f"{self.name}: filter_time must be >= 0, got {self.filter_time!r}")
+        if self.savgol_window is not None and not (
+            isinstance(self.savgol_window, (int, float)) and self.savgol_window > 0
+        ):
+            raise ValueError(
+                f"{self.name}: savgol_window must be > 0 seconds, got {self.savgol_window!r}"
+            )
+        if isinstance(self.savgol_order, bool) or not isinstance(self.savgol_order, int) or \
+                self.savgol_order < 1:
+            raise ValueError(
+                f"{self.name}: savgol_order must be an integer >= 1, got {self.savgol_order!r}"
+            )
+
+    def _savgol_half_width(self, models, sc: Scenario, dt: float) -> int:
+        """q, the half-width in samples of the centred differentiator (0: none in use)."""
+        if sc.measurement.xdot or not self._needs_xdot or self.differentiator not in _CENTRED:
+            return 0
+        if self.differentiator == "central":
+            return 1
+        window = self.savgol_window
+        if window is None:
+            window = models[0].get("derivative_window")
+        if window is None:
+            return NOISY_SAVGOL_HALF_WIDTH if sc.measurement.noise_std > 0 else 1
+        return max(1, int(round(0.5 * window / dt)))
 
     def _check_model(self, sc: Scenario) -> None:
         """Raise NotApplicable with the reason when this law cannot handle the scenario."""
@@ -233,26 +300,21 @@ class SlidingModeEstimator(Estimator):
         n, p = sc.states, sc.inputs
         self._scenario = sc
         self._dt = dt = float(models[0]["dt"])
-        sines, jumps = input_capacity(sc)
-        for m in models:
-            sig = m["input"]
-            sines = max(sines, sig.amplitude.shape[1])
-            jumps = max(jumps, sig.jump_t.shape[1])
+        capacity = signal_capacity(sc, [m["input"] for m in models])
         samples = max(1, -(-U // n))
         window = self.window if self.window is not None else (max(1.0, sc.h_max / 2) if U > n else 0.0)
         if samples == 1 or window <= 0.0 or self._law == kern.LAW_B:
             samples, window = 1, 0.0
         self._samples = samples
         self._spacing = max(1, int(round(window / ((samples - 1) * dt)))) if samples > 1 else 1
-        M = core.history_length(sc) + (samples - 1) * self._spacing
-        self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps, history=M)
-        self._hist = np.zeros((core.ring_length(self._pi), N, 5, n))
+        q = self._savgol_half_width(models, sc, dt)
+        M = core.history_length(sc) + (samples - 1) * self._spacing + 2 * q
+        W = recorded_past_points(models)
+        self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
+        self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
+        fill_recorded_pasts(self._hist, models, self._pi, self._pf)
         self._kstep = np.zeros(N, dtype=np.int64)
-        width = p * (1 + 3 * sines + 2 * jumps)
-        self._sigs = np.zeros((N, max(width, 1)))
-        for i, m in enumerate(models):
-            if width:
-                self._sigs[i, :width] = m["input"].pack(sines, jumps)
+        self._sigs = pack_signals([m["input"] for m in models], capacity, p)
         self._work = np.zeros((N, core.work_size(sc) + 8 * (n + p) + len(sc.terms) * n + 4 * n + 16))
         self._theta = np.array([m["guess"] for m in models], dtype=np.float64).reshape(N, U)
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
@@ -275,7 +337,7 @@ class SlidingModeEstimator(Estimator):
         self._disc = _DISCRETIZATIONS[self.discretization]
         self._measured_xdot = bool(sc.measurement.xdot)
         obs0 = [m["initial_observation"] for m in models]
-        x0 = np.asarray(sc.initial.x0, dtype=np.float64)
+        x0 = np.array([m["initial"].x0 for m in models], dtype=np.float64).reshape(N, n)
         self._x0 = x0
         xd0 = (
             np.array([o["xdot"] for o in obs0], dtype=np.float64)
@@ -286,7 +348,7 @@ class SlidingModeEstimator(Estimator):
         self._eps = self.boundary_layer * np.ones(n) if self.boundary_layer else 1e-3 * scale
         # derivative source
         self._xd_prev = xd0.copy()
-        self._x_prev = np.broadcast_to(x0, (N, n)).copy()
+        self._x_prev = x0.copy()
         if not self._measured_xdot and self._needs_xdot and self.differentiator == "levant":
             self._z = np.zeros((N, n, 2))
             self._z[:, :, 0] = x0
@@ -294,7 +356,7 @@ class SlidingModeEstimator(Estimator):
             self._levant_c = np.full((N, n), c)
         # grid point 0: the known x(0) and x'(0+)
         for i in range(N):
-            core.history_push(self._hist, i, 0, x0, xd0[i], xd0[i], self._pi, self._pf)
+            core.history_push(self._hist, i, 0, x0[i], xd0[i], xd0[i], self._pi, self._pf)
         self._theta_rows = np.repeat(self._theta[:, None, :], n, axis=1)
         self._row_cols = self._per_equation_columns(sc)
         self._delta = np.full((N, n), np.nan)
@@ -302,9 +364,9 @@ class SlidingModeEstimator(Estimator):
         if tau is None:
             tau = 0.1 if sc.measurement.noise_std > 0 else 0.0
         self._alpha = dt / (tau + dt)
-        self._central = (
-            not self._measured_xdot and self._needs_xdot and self.differentiator == "central"
-        )
+        self._q = q
+        self._coefficients = centred_coefficients(q, self.savgol_order, dt) if q else (
+            np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)))
         self._ebar = np.zeros((N, samples * n))
         self._gbar = np.zeros((N, samples * n, U))
         return self._theta.copy()
@@ -341,7 +403,7 @@ class SlidingModeEstimator(Estimator):
             self._theta_rows, self._gain, self._auto, self._gscale, self._decay, self._law,
             self._disc, self._eps, self._low, self._high, self._row_cols, self._x0, self._dt,
             self._work, self._delta, self._samples, self._spacing, self._alpha, self._ebar,
-            self._gbar, self._central,
+            self._gbar, self._q, *self._coefficients,
         )
         if bad >= 0:
             key = "x" if not np.isfinite(x[bad]).all() else "xdot"

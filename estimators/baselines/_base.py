@@ -19,7 +19,8 @@ import numba as nb
 import numpy as np
 
 from delay_env import core
-from delay_env.plant import input_capacity
+from delay_env.recorded import fill_recorded_pasts, recorded_past_points
+from delay_env.signals import pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
 
 from ..base import Estimator, NotApplicable, check_finite
@@ -82,34 +83,29 @@ class BaselineEstimator(Estimator):
         sc = observed if scenario is None else scenario
         N, n, p = len(models), sc.states, sc.inputs
         self._dt = dt = float(models[0]["dt"])
-        sines, jumps = input_capacity(sc)
-        for m in models:
-            sines = max(sines, m["input"].amplitude.shape[1])
-            jumps = max(jumps, m["input"].jump_t.shape[1])
+        capacity = signal_capacity(sc, [m["input"] for m in models])
         M = int(math.ceil((sc.h_max + extra_history) / dt)) + 8
-        self._pi, self._pf = core.pack_plant(sc, sines=sines, jumps=jumps, history=M)
-        self._M = M = core.ring_length(self._pi)
-        self._hist = np.zeros((M, N, 5, n))
+        W = recorded_past_points(models)
+        self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
+        self._M = core.ring_length(self._pi)
+        self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
+        fill_recorded_pasts(self._hist, models, self._pi, self._pf)
         self._kstep = np.zeros(N, dtype=np.int64)
-        width = p * (1 + 3 * sines + 2 * jumps)
-        self._sigs = np.zeros((N, max(width, 1)))
-        for i, m in enumerate(models):
-            if width:
-                self._sigs[i, :width] = m["input"].pack(sines, jumps)
+        self._sigs = pack_signals([m["input"] for m in models], capacity, p)
         self._work = np.zeros((N, core.work_size(sc) + len(sc.terms) * n + n + 16 + work_extra))
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
         self._high = np.asarray(models[0]["high"], dtype=np.float64)
         self._theta = np.array([m["guess"] for m in models], dtype=np.float64).reshape(
             N, observed.action_size)
         self._measured_xdot = bool(observed.measurement.xdot)
-        x0 = np.asarray(observed.initial.x0, dtype=np.float64)
+        x0 = np.array([m["initial"].x0 for m in models], dtype=np.float64).reshape(N, n)
         if self._measured_xdot:
             xd0 = np.array([m["initial_observation"]["xdot"] for m in models], dtype=np.float64)
         else:
             xd0 = np.zeros((N, n))
-        self._x_prev = np.broadcast_to(x0, (N, n)).copy()
+        self._x_prev = x0.copy()
         for i in range(N):
-            core.history_push(self._hist, i, 0, x0, xd0[i], xd0[i], self._pi, self._pf)
+            core.history_push(self._hist, i, 0, x0[i], xd0[i], xd0[i], self._pi, self._pf)
 
     def _observed(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """x (N, n) and x' (N, n) of a checked batched observation (nothing changes on a NaN)."""

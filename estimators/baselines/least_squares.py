@@ -45,7 +45,7 @@ def push_all(x, xd, hist, kstep, pi, pf):
 def window_targets(hist, i, ks, q, measured, pi, pf, out):
     """x'(t_k) at the samples ks (K,): the stored measurement, or, without one, the centred
     least-squares slope of x over [t_k - q dt, t_k + q dt] (Savitzky-Golay, first derivative)."""
-    M = hist.shape[0]
+    M = _dim(pi, core.D_M)
     n = hist.shape[3]
     dt = pf[core._fseg(pi, core.FS_SCAL)]
     norm = 0.0
