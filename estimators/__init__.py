@@ -16,6 +16,7 @@ the baselines the paper cites. ``make(name, **params)`` builds one; ``available(
 from .base import Estimator, NotApplicable, ObservationError, available, make, register
 from .sliding_mode import AlgorithmA, AlgorithmB, AlgorithmC, DistributedDelay, SlidingModeEstimator
 from . import baselines  # noqa: E402, F401  (registers the literature's estimators)
+from .fit import FitResult, fit, fit_batch
 
 __all__ = [
     "Estimator",
@@ -29,4 +30,7 @@ __all__ = [
     "AlgorithmC",
     "DistributedDelay",
     "SlidingModeEstimator",
+    "FitResult",
+    "fit",
+    "fit_batch",
 ]

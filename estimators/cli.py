@@ -4,6 +4,8 @@
     delay-id run SCENARIO [--estimator NAME] [--set key=value]... [--guess name=value]...
                  [--seed N] [--log-dir DIR] [--method rk4|euler] [--json]
     delay-id compare SCENARIO... --estimator NAME... --seeds N --out DIR
+    delay-id fit DATA --model MODEL [--estimator NAME] [--guess k=v]... [--set k=v]...
+                 [--columns t=TimeStamp,x0=...] [--seed N] [--log-dir DIR] [--json]
     delay-id list                     built-in scenarios and estimators
     delay-id check SCENARIO [--json]  is the scenario identifiable?
     delay-id figures --out DIR        the paper's figures 2-7 and 9-12
@@ -22,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["main", "parse_value", "parse_assignments"]
+__all__ = ["main", "parse_value", "parse_assignments", "parse_columns"]
 
 
 class UsageError(ValueError):
@@ -58,6 +60,20 @@ def parse_assignments(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
         if not key:
             raise UsageError(f"{flag} {item!r}: empty key")
         out[key] = parse_value(value)
+    return out
+
+
+def parse_columns(text: str | None) -> dict[str, str]:
+    """``"t=TimeStamp,x0=temperature"`` to ``{"t": "TimeStamp", "x0": "temperature"}`` (the
+    file's names are kept as text); a malformed item is a `UsageError` naming it."""
+    out: dict[str, str] = {}
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        role, sep, name = item.partition("=")
+        if not sep or not role.strip() or not name.strip():
+            raise UsageError(f"--columns {item!r}: expected role=column (e.g. t=TimeStamp)")
+        out[role.strip()] = name.strip()
     return out
 
 
@@ -131,13 +147,45 @@ def _print_summary(result: dict[str, Any]) -> None:
         print("the plant diverged: the episode ended early")
 
 
+def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None) -> int:
+    """Fit `model` to `data` and print the result (``fit``, and ``run`` of a model with data)."""
+    from .fit import fit
+
+    log_dir = args.log_dir if args.log_dir is not None else "runs"
+    result = fit(data, model, estimator, seed=args.seed, guess=guess or None, params=params,
+                 columns=columns or None, log_dir=log_dir, plot=True, progress=not args.json)
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    else:
+        print(result.format())
+        for f in result.files:
+            print(f"wrote {f}")
+    return 0
+
+
 # -- subcommands -----------------------------------------------------------------------------
+def cmd_fit(args) -> int:
+    from delay_env.env import resolve_scenario
+
+    params = parse_assignments(args.set, "--set")
+    guess = parse_assignments(args.guess, "--guess")
+    columns = parse_columns(args.columns)
+    model = resolve_scenario(args.model)
+    if args.data is None and model.data is None:
+        raise UsageError("DATA: give a data file (or a model whose [data] table names one)")
+    return _fit_and_report(args.data, model, args, estimator=args.estimator, params=params,
+                           guess=guess, columns=columns)
+
+
 def cmd_run(args) -> int:
     from delay_env.env import resolve_scenario
 
     params = parse_assignments(args.set, "--set")
     guess = parse_assignments(args.guess, "--guess")
     sc = resolve_scenario(args.scenario)
+    if sc.data is not None:  # a model with its data: fit it
+        return _fit_and_report(None, sc, args, estimator=args.estimator, params=params,
+                               guess=guess)
     if not args.json:
         _warn_if_not_identifiable(sc, args.seed)
     result = run_one(sc, args.estimator, params=params, guess=guess, seed=args.seed,
@@ -193,7 +241,15 @@ def cmd_check(args) -> int:
     except ImportError as exc:  # pragma: no cover - the module ships with the package
         raise UsageError(f"identifiability analysis unavailable: {exc}") from None
     sc = resolve_scenario(args.scenario)
-    report = check(sc, seed=args.seed)
+    if sc.data is not None:
+        # recorded data: the analysis of the data at the default fit's estimate
+        from .fit import fit
+
+        report = fit(None, sc, seed=args.seed).identifiability
+        if report is None:
+            raise UsageError(f"{sc.name}: the data cannot be analysed at the estimate")
+    else:
+        report = check(sc, seed=args.seed)
     if args.json:
         print(json.dumps(report.to_dict()))
     else:
@@ -235,6 +291,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser(
+        "fit", help="fit a model to recorded data (CSV, Parquet, npz, .mcap, .rrd)",
+        description="Run an on-line estimator over a data file's samples: the estimate of "
+        "the model's unknowns with standard errors, the settling time, the data's "
+        "identifiability at the estimate, the logs and a plot.")
+    p.add_argument("data", nargs="?", default=None,
+                   help="the data file (default: the model's [data] file)")
+    p.add_argument("--model", required=True, metavar="MODEL",
+                   help="a model file (a scenario of the plant's structure) or a built-in name")
+    p.add_argument("--estimator", default=None,
+                   help="default: algorithm_c without x' or with a held input, else algorithm_a")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="an estimator parameter (repeatable)")
+    p.add_argument("--guess", action="append", metavar="NAME=VALUE",
+                   help="override an unknown's initial guess (repeatable)")
+    p.add_argument("--columns", default=None, metavar="ROLE=NAME,...",
+                   help="the file's names of the columns, e.g. t=TimeStamp,x0=temperature,u0=heater")
+    p.add_argument("--seed", type=int, default=0, help="draws the guesses the model leaves open")
+    p.add_argument("--log-dir", default=None,
+                   help="where the .rrd and .mcap logs and the plot go (./runs)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_fit)
+
     p = sub.add_parser("list", help="built-in scenarios and estimators")
     p.set_defaults(func=cmd_list)
 
@@ -261,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``delay-id``; returns the exit code."""
-    from delay_env import ScenarioError
+    from delay_env import DataError, ScenarioError
     from logging_tools import LoggingError
 
     from .base import NotApplicable
@@ -270,7 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ScenarioError, NotApplicable, UsageError, LoggingError) as exc:
+    except (ScenarioError, DataError, NotApplicable, UsageError, LoggingError) as exc:
         print(f"delay-id {args.command}: {exc}", file=sys.stderr)
         return 2
     except (ValueError, TypeError, OSError) as exc:

@@ -191,6 +191,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
 
     try:
         est = make(cell.estimator, **dict(cell.params))
+        if sc.data is not None:  # a model with recorded data: one fit per seed (guess)
+            return _recorded_cell(cell, est, base, start)
         reason = _applicability(sc, est, cell.seeds[0], cell.method)
         if reason is not None:
             return failed("not applicable", reason)
@@ -229,6 +231,45 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         "error": _quantiles(err), "truth": np.median(batch.truths[idx], axis=1),
         "unknowns": list(names),
     }
+    return {"index": cell.index, "rows": rows, "series": series}
+
+
+def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict[str, Any]:
+    """`run_cell` for a model with recorded data: `fit_batch` over the seeds (each drawing
+    its guesses); t_converged is the fit's settling time, the errors are against the truth
+    when the data or the model give one (else NaN)."""
+    from .fit import fit_batch
+
+    results = fit_batch(None, cell.scenario, est, seeds=list(cell.seeds), log_dir=cell.log_dir,
+                        analyse=False)
+    wall = time.perf_counter() - start
+    first = results[0]
+    span = first.high - first.low
+    rows = []
+    for r in results:
+        truth = r.truth if r.truth is not None else np.full(len(r.unknowns), np.nan)
+        abs_err = np.abs(r.estimate - truth)
+        norm_err = abs_err / span
+        tail = r.estimates[int(0.8 * len(r.estimates)):]
+        row = {**base, "seed": r.seed, "applicable": True, "status": "ok", "reason": "",
+               "t_converged": math.nan if r.t_converged is None else r.t_converged,
+               "final_error": float(np.max(norm_err)), "iae": math.nan,
+               "chattering": float(np.nanmax(np.nanstd(tail, axis=0) / span)),
+               "diverged": False, "steps_per_second": r.samples * len(results) / wall,
+               "wall_seconds": wall, "dt": r.dt, "duration": float(r.times[-1])}
+        for c, u in enumerate(r.unknowns):
+            row.update({f"final_error_{u}": float(norm_err[c]), f"abs_error_{u}": float(abs_err[c]),
+                        f"estimate_{u}": float(r.estimate[c]), f"truth_{u}": float(truth[c])})
+        rows.append(row)
+    idx = np.unique(np.linspace(0, len(first.times) - 1, min(len(first.times), PLOT_POINTS))
+                    .round().astype(np.int64))
+    stack = np.stack([r.estimates[idx] for r in results], axis=1)  # (T, N, U)
+    truths = np.stack([np.broadcast_to(r.truth if r.truth is not None else np.nan,
+                                       (len(r.unknowns),)) for r in results])
+    err = np.abs(stack - truths[None]) / span
+    series = {"t": first.times[idx], "estimate": _quantiles(stack), "error": _quantiles(err),
+              "truth": np.median(np.broadcast_to(truths, stack.shape), axis=1),
+              "unknowns": list(first.unknowns)}
     return {"index": cell.index, "rows": rows, "series": series}
 
 
@@ -617,7 +658,8 @@ def summary_markdown(table) -> str:
                 lines.append(f"| {label} | error: {reason} | | | | | |")
                 continue
             conv = int(np.isfinite(sub["t_converged"]).sum())
-            sps = np.nanmedian(sub["steps_per_second"].to_numpy(dtype=float))
+            rates = sub["steps_per_second"].to_numpy(dtype=float)
+            sps = float(np.median(rates[np.isfinite(rates)])) if np.isfinite(rates).any() else math.nan
             lines.append(
                 f"| {label} | {conv}/{len(sub)} | {_median_iqr(sub['t_converged'])} | "
                 f"{_median_iqr(sub['final_error'])} | {_median_iqr(sub['iae'])} | "
@@ -655,8 +697,9 @@ def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path,
                 ax.plot(s0["t"], s0["truth"][:, c], "k--", lw=1, label="truth" if c == 0 else None)
                 ax.set_ylabel(unknowns[c])
             else:
-                top = max(float(np.nanmax([np.nanmax(s["error"][2, :, c]) for _, s in entries])),
-                          1e-11)
+                upper = np.concatenate([s["error"][2, :, c] for _, s in entries])
+                upper = upper[np.isfinite(upper)]  # none without a truth (recorded data)
+                top = max(float(upper.max()) if upper.size else 1e-11, 1e-11)
                 ax.set_ylim(0.5e-12, 2.0 * top if np.isfinite(top) else 1.0)
                 ax.set_yscale("log")
                 ax.set_ylabel(f"|{unknowns[c]} error| / range")
