@@ -44,6 +44,7 @@ import numpy as np
 from . import core
 from .plant import HistoryLookup, Trajectory
 from .recording import Recording
+from .resources import require_memory
 from .scenario_types import Forcing, Initial, InputSpec, Measurement, Param, Scenario
 from .signals import InputSignal, pack_signals, param_value, sampled_input, signal_capacity
 
@@ -68,6 +69,9 @@ NOISE_FLOOR = 1e-6
 DERIVATIVE_NOISE_TARGET = 0.2
 #: the longest half-window of the centred differentiator, seconds
 MAX_HALF_WINDOW = 0.5
+#: the estimators' residual filter on noisy recorded data, seconds: a fit's unknowns are
+#: constant, so a longer average of the linearised switching function costs nothing
+NOISY_RESIDUAL_FILTER = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,15 +197,16 @@ def smooth_derivative(x: np.ndarray, dt: float, half_width: int) -> np.ndarray:
     return savgol_filter(x, width, min(2, width - 1), deriv=1, delta=dt, axis=0, mode="interp")
 
 
-def derivative_window(recording: Recording, noise_std: float) -> float:
+def derivative_window(recording: Recording, noise_std: float) -> float | None:
     """Seconds spanned by the centred differentiator for these data: the shortest window
-    whose noise on x' is at most `DERIVATIVE_NOISE_TARGET` of x' (2 dt without noise).
+    whose noise on x' is at most `DERIVATIVE_NOISE_TARGET` of x'; None without noise (the
+    cubic spline's slopes, or the estimators' fourth-order difference, need no smoothing).
 
     For the degree-2 fit of half-width q the noise on x' is sigma sqrt(3 / (q (q+1) (2q+1))) / dt
     (white noise sigma on x); x' is sized by its RMS over the complete samples."""
     dt = recording.dt
     if noise_std <= 0.0:
-        return 2.0 * dt
+        return None
     x = recording.x[~recording.missing]
     if x.shape[0] < 5:
         return 2.0 * dt
@@ -217,12 +222,12 @@ def derivative_window(recording: Recording, noise_std: float) -> float:
     return 2.0 * q_max * dt
 
 
-def _recorded_past(x: np.ndarray, xdot: np.ndarray | None, dt: float, window: float,
+def _recorded_past(x: np.ndarray, xdot: np.ndarray | None, dt: float, window: float | None,
                    noisy: bool) -> RecordedPast:
     """The recorded past from its own samples x (W + 1, n) alone (nothing after t = 0): x' the
     measured one or the centred fit's, and on noisy data x the fit's values too (so that x(0)
     and the delayed values it gives carry less of the noise)."""
-    q = int(round(0.5 * window / dt))
+    q = 0 if window is None else int(round(0.5 * window / dt))
     slopes = xdot.copy() if xdot is not None else smooth_derivative(x, dt, q)
     values = x.copy()
     if noisy and q >= 1 and x.shape[0] >= 3:
@@ -256,8 +261,10 @@ class RecordedEpisode:
     truth : ndarray, shape (S+1, U), or None
     t_offset : float
         The episode's t = 0 on the data's axis, seconds.
-    derivative_window : float
-        The centred differentiator's window these data suggest, seconds.
+    derivative_window : float or None
+        The centred differentiator's window these data suggest, seconds (None: no noise).
+    residual_filter : float
+        The estimators' residual filter these data suggest, seconds (0: no noise).
     """
 
     scenario: Scenario
@@ -272,7 +279,8 @@ class RecordedEpisode:
     xdot_estimate: np.ndarray
     truth: np.ndarray | None
     t_offset: float
-    derivative_window: float
+    derivative_window: float | None
+    residual_filter: float = 0.0
 
     @property
     def steps(self) -> int:
@@ -334,8 +342,8 @@ def bind(model: Scenario, recording: Recording, segment: Segment) -> RecordedEpi
         noisy = recording.noise > NOISE_FLOOR * np.maximum(scale, 1e-300)
         noise = float(recording.noise[noisy].max()) if noisy.any() else 0.0
     window_seconds = derivative_window(recording, noise)
-    slopes_all = (recording.xdot[window] if measured else
-                  smooth_derivative(x_all, dt, int(round(0.5 * window_seconds / dt))))
+    half = 0 if window_seconds is None else int(round(0.5 * window_seconds / dt))
+    slopes_all = recording.xdot[window] if measured else smooth_derivative(x_all, dt, half)
     u_all = recording.u[window]
     # the model's u before the data only when the data do not cover the past
     past_u = None if W > 0 or model.input.past is None else np.asarray(model.input.past)
@@ -385,6 +393,7 @@ def bind(model: Scenario, recording: Recording, segment: Segment) -> RecordedEpi
         truth=_truth(model, recording, rows, times),
         t_offset=offset,
         derivative_window=window_seconds,
+        residual_filter=NOISY_RESIDUAL_FILTER if noise > 0.0 else 0.0,
     )
 
 
@@ -408,6 +417,8 @@ def episode_trajectory(ep: RecordedEpisode, theta: np.ndarray) -> Trajectory:
     S = ep.steps
     capacity = signal_capacity(sc, [ep.signal])
     W = ep.segment.past_points
+    require_memory(8.0 * 5 * sc.states * (core.ring_size(S + 8) + W + 1),
+                   f"the stored trajectory of {S:.3g} samples", ep.recording.source, "")
     pi, pf = core.pack_plant(sc, **capacity._asdict(), history=S + 8, past_points=W)
     hist = np.zeros((core.history_rows(pi), 1, 5, sc.states))
     if ep.past is not None:

@@ -23,10 +23,17 @@ from gymnasium.vector.utils import batch_space
 
 from . import core
 from .data_files import DataError
-from .env import action_space_for, observation_space_for, parse_reset_options, resolve_scenario
+from .env import (
+    action_space_for,
+    as_action,
+    observation_space_for,
+    parse_reset_options,
+    resolve_scenario,
+)
 from .plant import draw_guesses
 from .recorded import RecordedEpisode, bind, find_segments
 from .recording import Recording, load_recording
+from .resources import history_cause, require_memory
 from .scenario import ScenarioError
 from .scenario_types import Scenario
 from .signals import pack_signals, signal_capacity
@@ -135,6 +142,10 @@ class _Playback:
         sc = ep.scenario
         capacity = signal_capacity(sc, [ep.signal])
         W = ep.segment.past_points
+        M = core.ring_size(core.history_length(sc))
+        require_memory(8.0 * 5 * sc.states * (M + W + 1), f"the history of {M:.3g} grid points "
+                       f"({sc.h_max:g} s at dt = {sc.dt:g} s)", self.model.origin,
+                       history_cause(self.model))
         pi, pf = core.pack_plant(sc, **capacity._asdict(), history=core.history_length(sc),
                                  past_points=W)
         hist = np.zeros((core.history_rows(pi), 1, 5, sc.states))
@@ -247,6 +258,7 @@ class _Playback:
             "initial_observation": {k: np.array(v, copy=True) for k, v in obs.items()},
             "past": ep.past,
             "derivative_window": ep.derivative_window,
+            "residual_filter": ep.residual_filter,
             "t_offset": ep.t_offset,
             "data": ep.recording.source,
             "segment": ep.segment.index,
@@ -288,7 +300,8 @@ class RecordedEnv(gym.Env):
     function): the longest delay the model allows, so every delayed value is data. A model
     that gives ``[initial]`` starts at the first sample instead. ``info["model"]`` is what an
     estimator may know, as in `DelayIdEnv`, plus ``past`` (the recorded past), ``t_offset``,
-    ``derivative_window``, ``data``, ``segment`` and ``segments``.
+    ``derivative_window`` and ``residual_filter`` (what the data's noise suggests), ``data``,
+    ``segment`` and ``segments``.
 
     ## Episode End
 
@@ -348,10 +361,7 @@ class RecordedEnv(gym.Env):
         return _log_metadata(self.model, self._play)
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self._action_shape:
-            raise ValueError(f"action must have shape {self._action_shape} (unknowns "
-                             f"{self.unknowns}), got shape {a.shape}")
+        a = as_action(action, self._action_shape, self.unknowns)
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
         _check_action(self.model, a.reshape(1, -1), "", space=self.action_space)
@@ -474,12 +484,8 @@ class RecordedVectorEnv(VectorEnv):
 
     def step(self, actions):
         if not self._started:
-            raise RuntimeError("step() called before reset()")
-        actions = np.asarray(actions, dtype=np.float64)
-        shape = (self.num_envs, self.model.action_size)
-        if actions.shape != shape:
-            raise ValueError(f"actions must have shape {shape} (unknowns {self.unknowns}), "
-                             f"got {actions.shape}")
+            raise RuntimeError("step() called before reset(): call reset() first")
+        actions = as_action(actions, (self.num_envs, self.model.action_size), self.unknowns)
         to_reset = self._needs_reset.copy()
         stepping = ~to_reset
         _check_action(self.model, actions[stepping], "sub-env ", np.flatnonzero(stepping),

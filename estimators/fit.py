@@ -451,6 +451,8 @@ def _slug(text: str) -> str:
 def _differentiator_samples(est: Estimator, ep: RecordedEpisode) -> int:
     """The differentiator's window in samples (the residuals' correlation length)."""
     window = getattr(est, "savgol_window", None) or ep.derivative_window
+    if window is None:  # noise-free data: the fourth-order difference over 5 samples
+        return 5
     return max(1, int(round(window / ep.scenario.dt)) + 1)
 
 
