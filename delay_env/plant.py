@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import core
+from .resources import history_cause, require_memory
 from .scenario_types import Scenario
 from .signals import InputSignal, input_capacity, realise_input
 
@@ -23,6 +24,23 @@ METHODS = {"rk4": 0, "euler": 1}
 
 #: observation-noise rows drawn at a time per sub-env
 NOISE_BLOCK = 1024
+
+
+def _require_plant_memory(sc: Scenario, N: int, history: int | None) -> None:
+    """Refuse a batch whose history (and per-sub-env rows) would not fit the memory budget."""
+    M = core.ring_size(history or core.history_length(sc))
+    n = sc.states
+    block = NOISE_BLOCK if sc.measurement.noise_std > 0 else 1
+    sines, jumps = input_capacity(sc)
+    per_env = 5 * M * n + 2 * block * n + core.signal_width(sc.inputs, sines, jumps)
+    if history is None:
+        what = (f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
+                f"{N} sub-env{'s' if N != 1 else ''} of {n} state{'s' if n != 1 else ''})")
+        where = history_cause(sc)
+    else:
+        what = f"a stored trajectory of {M:.3g} grid points ({sc.duration:g} s at dt = {sc.dt:g} s)"
+        where = "duration and dt"
+    require_memory(8.0 * N * per_env, what, sc.origin, where)
 
 
 def refuse_model(scenario: Scenario) -> None:
@@ -79,6 +97,7 @@ class Plant:
         self.method = method
         self._method_code = METHODS[method]
         n, p, U = scenario.states, scenario.inputs, scenario.action_size
+        _require_plant_memory(scenario, N, history)
         self.sines, self.jumps = input_capacity(scenario)
         self.pi, self.pf = core.pack_plant(
             scenario, sines=self.sines, jumps=self.jumps,

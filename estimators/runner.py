@@ -22,6 +22,7 @@ import numpy as np
 
 from delay_env import DelayIdVectorEnv
 from delay_env.env import action_space_for, resolve_scenario
+from delay_env.resources import require_memory
 from delay_env.scenario_types import Scenario
 
 from . import metrics
@@ -120,6 +121,10 @@ def run_batch(
     est = make(estimator, **(params or {})) if isinstance(estimator, str) else estimator
     seeds = list(range(seeds)) if isinstance(seeds, (int, np.integer)) else [int(s) for s in seeds]
     N = len(seeds)
+    U, n, S = sc.action_size, sc.states, sc.n_steps
+    require_memory(8.0 * S * N * (3 * U + n + 1),
+                   f"the record of {S:.3g} steps x {N} seed{'s' if N != 1 else ''} "
+                   f"({sc.duration:g} s at dt = {sc.dt:g} s)", sc.origin, "duration and dt")
     venv = DelayIdVectorEnv(N, sc, method=method)
     files: list[str] = []
     logger = None

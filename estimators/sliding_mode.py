@@ -58,7 +58,8 @@ import numpy as np
 
 from delay_env import core
 from delay_env.recorded import fill_recorded_pasts, recorded_past_points
-from delay_env.signals import pack_signals, signal_capacity
+from delay_env.resources import history_cause, require_memory
+from delay_env.signals import InputSignal, pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
 
 from . import _sliding_kernels as kern
@@ -73,6 +74,12 @@ _CENTRED = ("savgol", "central")
 #: the Savitzky-Golay half-width, samples, when the model states noise and suggests no window:
 #: a short fit, since the residual filter averages the linearised switching function anyway
 NOISY_SAVGOL_HALF_WIDTH = 2
+#: without noise: the quartic through 5 samples, the fourth-order centred difference
+#: (x_k-4 - 8 x_k-3 + 8 x_k-1 - x_k) / (12 dt) at t_k-2
+EXACT_SAVGOL_HALF_WIDTH, EXACT_SAVGOL_ORDER = 2, 4
+#: the residual filter's time constant, seconds, on noisy measurements the model says
+#: nothing about
+NOISY_RESIDUAL_FILTER = 0.1
 
 
 def centred_coefficients(q: int, order: int, dt: float):
@@ -141,15 +148,17 @@ class SlidingModeEstimator(Estimator):
         Time constant, seconds, of the average of the linearised switching function
         (Delta(theta) ~ e + G theta, e and G averaged exponentially): measurement noise
         averages out, and unlike a filter on x it adds no lag (no delay bias). None: 0 for
-        noise-free measurements, else 0.1 s (the model states the noise level). 0: off.
+        noise-free measurements, else what the model suggests (recorded data: 0.5 s, since a
+        fit's unknowns are constant) or `NOISY_RESIDUAL_FILTER`. 0: off.
     savgol_window : float, optional
         Seconds spanned by the ``"savgol"`` fit (2 tau; rounded to an odd number of samples,
-        at least 3). None: the window the model suggests (recorded data: chosen from their
-        noise level), else 2 dt without measurement noise (the central difference) and
-        2 `NOISY_SAVGOL_HALF_WIDTH` dt with it.
-    savgol_order : int
-        Degree of the ``"savgol"`` polynomial (2: the derivative's error grows as tau^2 times
-        the third derivative of x).
+        at least 3). None: the window the model suggests (recorded noisy data: chosen from
+        their noise level), else 2 `NOISY_SAVGOL_HALF_WIDTH` dt with measurement noise and 4 dt
+        without (the fourth-order centred difference).
+    savgol_order : int, optional
+        Degree of the ``"savgol"`` polynomial. None: 4 without measurement noise (over 5
+        samples: exact for quartics, error O(dt^4)), else 2 (smoother; the derivative's error
+        grows as tau^2 times the third derivative of x).
     """
 
     #: the law used by the compiled update
@@ -172,7 +181,7 @@ class SlidingModeEstimator(Estimator):
         window: float | None = None,
         residual_filter: float | None = None,
         savgol_window: float | None = None,
-        savgol_order: int = 2,
+        savgol_order: int | None = None,
     ):
         self.gain = gain
         self.rate = rate
@@ -231,35 +240,42 @@ class SlidingModeEstimator(Estimator):
             raise ValueError(
                 f"{self.name}: savgol_window must be > 0 seconds, got {self.savgol_window!r}"
             )
-        if isinstance(self.savgol_order, bool) or not isinstance(self.savgol_order, int) or \
-                self.savgol_order < 1:
+        if self.savgol_order is not None and (isinstance(self.savgol_order, bool) or not
+                                              isinstance(self.savgol_order, int)
+                                              or self.savgol_order < 1):
             raise ValueError(
                 f"{self.name}: savgol_order must be an integer >= 1, got {self.savgol_order!r}"
             )
 
-    def _savgol_half_width(self, models, sc: Scenario, dt: float) -> int:
-        """q, the half-width in samples of the centred differentiator (0: none in use)."""
+    def _savgol(self, models, sc: Scenario, dt: float) -> tuple[int, int]:
+        """(q, degree) of the centred differentiator: its half-width in samples (0: none in
+        use) and the degree of its polynomial."""
         if sc.measurement.xdot or not self._needs_xdot or self.differentiator not in _CENTRED:
-            return 0
+            return 0, 0
         if self.differentiator == "central":
-            return 1
+            return 1, 2
+        noisy = sc.measurement.noise_std > 0
+        order = self.savgol_order or (2 if noisy else EXACT_SAVGOL_ORDER)
         window = self.savgol_window
         if window is None:
             window = models[0].get("derivative_window")
         if window is None:
-            return NOISY_SAVGOL_HALF_WIDTH if sc.measurement.noise_std > 0 else 1
-        return max(1, int(round(0.5 * window / dt)))
+            return (NOISY_SAVGOL_HALF_WIDTH if noisy else EXACT_SAVGOL_HALF_WIDTH), order
+        return max(1, int(round(0.5 * window / dt))), order
 
-    def _check_model(self, sc: Scenario) -> None:
-        """Raise NotApplicable with the reason when this law cannot handle the scenario."""
+    def _check_model(self, sc: Scenario, signal: InputSignal | None = None) -> None:
+        """Raise NotApplicable with the reason when this law cannot handle the scenario
+        (`signal`: the realised input of the reset model)."""
         if not sc.unknowns:
             raise NotApplicable(f"{self.name}: the scenario has no unknowns to estimate")
-        if self._needs_xdot and sc.input.kind in ("step", "piecewise_constant"):
+        held = signal is not None and signal.table_points > 0 and bool(np.any(signal.table_hold))
+        if self._needs_xdot and (sc.input.kind in ("step", "piecewise_constant") or held):
             blind = self._input_only_delays(sc)
             if blind:
+                what = "held (piecewise-constant)" if held else sc.input.kind
                 raise NotApplicable(
                     f"{self.name}: the delays {blind} act on the input only, and a "
-                    f"{sc.input.kind} input has u' = 0 between its jumps, so their "
+                    f"{what} input has u' = 0 between its jumps, so their "
                     "sensitivity g = B u'(t - h) (35) vanishes and the estimate cannot move; "
                     "use algorithm_c (the integral form sees the jumps)"
                 )
@@ -295,7 +311,7 @@ class SlidingModeEstimator(Estimator):
         sc: Scenario = models[0]["scenario"]
         U = sc.action_size
         self._check_params(U)
-        self._check_model(sc)
+        self._check_model(sc, models[0]["input"])
         N = len(models)
         n, p = sc.states, sc.inputs
         self._scenario = sc
@@ -307,9 +323,12 @@ class SlidingModeEstimator(Estimator):
             samples, window = 1, 0.0
         self._samples = samples
         self._spacing = max(1, int(round(window / ((samples - 1) * dt)))) if samples > 1 else 1
-        q = self._savgol_half_width(models, sc, dt)
+        q, order = self._savgol(models, sc, dt)
         M = core.history_length(sc) + (samples - 1) * self._spacing + 2 * q
         W = recorded_past_points(models)
+        require_memory(8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
+                       f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
+                       f"sub-env{'s' if N != 1 else ''}", sc.origin, history_cause(sc))
         self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
         self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
         fill_recorded_pasts(self._hist, models, self._pi, self._pf)
@@ -362,10 +381,12 @@ class SlidingModeEstimator(Estimator):
         self._delta = np.full((N, n), np.nan)
         tau = self.residual_filter
         if tau is None:
-            tau = 0.1 if sc.measurement.noise_std > 0 else 0.0
+            tau = models[0].get("residual_filter") if sc.measurement.noise_std > 0 else 0.0
+        if tau is None:
+            tau = NOISY_RESIDUAL_FILTER
         self._alpha = dt / (tau + dt)
         self._q = q
-        self._coefficients = centred_coefficients(q, self.savgol_order, dt) if q else (
+        self._coefficients = centred_coefficients(q, order, dt) if q else (
             np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)))
         self._ebar = np.zeros((N, samples * n))
         self._gbar = np.zeros((N, samples * n, U))
@@ -488,8 +509,8 @@ class AlgorithmC(SlidingModeEstimator):
     _law = kern.LAW_C
     _needs_xdot = False
 
-    def _check_model(self, sc: Scenario) -> None:
-        super()._check_model(sc)
+    def _check_model(self, sc: Scenario, signal: InputSignal | None = None) -> None:
+        super()._check_model(sc, signal)
         if sc.kernels:
             raise NotApplicable(f"{self.name}: distributed delays (kernels) are not supported")
         varying = [p.name for p in sc.params if p.kind in ("sine", "table") and p.is_time_varying]
@@ -517,7 +538,7 @@ class DistributedDelay(SlidingModeEstimator):
     name = "distributed"
     _accepts_kernels = True
 
-    def _check_model(self, sc: Scenario) -> None:
-        super()._check_model(sc)
+    def _check_model(self, sc: Scenario, signal: InputSignal | None = None) -> None:
+        super()._check_model(sc, signal)
         if not any(u.kind == "kernel" for u in sc.unknowns):
             raise NotApplicable(f"{self.name}: the scenario has no unknown kernel")

@@ -20,6 +20,7 @@ import numpy as np
 
 from delay_env import core
 from delay_env.recorded import fill_recorded_pasts, recorded_past_points
+from delay_env.resources import history_cause, require_memory
 from delay_env.signals import pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
 
@@ -86,6 +87,9 @@ class BaselineEstimator(Estimator):
         capacity = signal_capacity(sc, [m["input"] for m in models])
         M = int(math.ceil((sc.h_max + extra_history) / dt)) + 8
         W = recorded_past_points(models)
+        require_memory(8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
+                       f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
+                       f"sub-env{'s' if N != 1 else ''}", sc.origin, history_cause(sc))
         self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
         self._M = core.ring_length(self._pi)
         self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
