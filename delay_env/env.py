@@ -16,7 +16,10 @@ from . import core
 from .plant import Plant, draw_guesses
 from .scenario_types import Scenario
 
-__all__ = ["DelayIdEnv", "resolve_scenario", "observation_space_for", "action_space_for", "make_model"]
+__all__ = [
+    "DelayIdEnv", "action_space_for", "as_action", "make_model", "observation_space_for",
+    "resolve_scenario",
+]
 
 
 def resolve_scenario(scenario) -> Scenario:
@@ -100,6 +103,23 @@ def parse_reset_options(options, sc: Scenario) -> dict:
                 f"options['guess'][{name!r}] = {value} is outside [{u.low}, {u.high}]"
             )
     return {"guess": guess, "reset_mask": options.get("reset_mask")}
+
+
+def as_action(action, shape: tuple[int, ...], unknowns) -> np.ndarray:
+    """`action` as a float64 array of `shape`; a complex, boolean or non-numeric action is
+    refused like a NaN (nothing is dropped or cast silently)."""
+    if type(action) is np.ndarray and action.dtype == np.float64:
+        a = action
+    else:
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "fiu":
+            raise ValueError(f"action must be real numbers (the estimates of {list(unknowns)}), "
+                             f"got an array of {raw.dtype}")
+        a = raw.astype(np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape} (unknowns {unknowns}), "
+                         f"got shape {a.shape}")
+    return a
 
 
 def action_error(sc: Scenario, code: float, column: int, value: float) -> ValueError:
@@ -262,13 +282,8 @@ class DelayIdEnv(gym.Env):
     # -- Gymnasium API -------------------------------------------------------------------
     def step(self, action):
         a = action
-        if type(a) is not np.ndarray or a.dtype != np.float64:
-            a = np.asarray(action, dtype=np.float64)
-        if a.shape != self._action_shape:
-            raise ValueError(
-                f"action must have shape {self._action_shape} (unknowns {self.unknowns}), "
-                f"got shape {a.shape}"
-            )
+        if type(a) is not np.ndarray or a.dtype != np.float64 or a.shape != self._action_shape:
+            a = as_action(action, self._action_shape, self.unknowns)
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
         row = self._plant.step(a.reshape(1, self._U), self._rngs)[0]

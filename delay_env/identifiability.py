@@ -1512,6 +1512,15 @@ def analyse_trajectory(
             "g (Algorithm A, eq. 36) only gets it at those instants, and Lemma 1 (which assumes "
             "continuously differentiable signals) does not see it"
         )
+    # a delay shorter than the step: samples dt apart cannot resolve it, whatever the Gram says
+    short = [(d, float(np.min(trajectory.truth[:, names.index(d)]))) for d in delay_names]
+    short = [(d, v) for d, v in short if 0.0 < v < sc.dt]
+    if short:
+        identifiable = False
+        what = ", ".join(f"{d} = {v:g} s" for d, v in short)
+        reasons.insert(0, f"the delay{'s' * (len(short) > 1)} {what} {'are' if len(short) > 1 else 'is'}"
+                       f" shorter than the step dt = {sc.dt:g} s: samples dt apart cannot resolve "
+                       "it (make dt at most the shortest delay)")
     return IdentifiabilityReport(
         sc.name, seed, names, horizon, window, K, step, identifiable, reasons, notes,
         identifiable_from, lmin_all, cond_all, sensitivity, sensitivity_smooth, impulse_count,

@@ -111,7 +111,9 @@ import math
 import numbers
 import os
 import re
+import stat
 import tomllib
+import warnings
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -133,13 +135,20 @@ from .scenario_types import (
     Unknown,
 )
 
-__all__ = ["ScenarioError", "list_builtin_scenarios", "load_scenario", "scenario_to_dict"]
+__all__ = [
+    "ScenarioError", "ScenarioWarning", "list_builtin_scenarios", "load_scenario",
+    "scenario_to_dict",
+]
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_.-]+")
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MAX_NAME_LENGTH = 128
 MAX_STEPS = 10**9
 MAX_SIZE = 10_000  # states, inputs, smooth_random components, kernel grid points
+#: a scenario file larger than this is refused unread
+MAX_FILE_BYTES = 16 << 20
+#: arrays nested deeper than this are refused (a matrix is 2 deep)
+MAX_DEPTH = 32
 
 TOP_KEYS = (
     "name",
@@ -181,6 +190,10 @@ DATA_KEYS = ("file", "columns", "dt", "hold", "gap")
 COLUMN_ROLE = re.compile(r"t|(x|xdot|u|udot)(0|[1-9][0-9]*)|truth_[A-Za-z_][A-Za-z0-9_]*")
 
 _BUILTIN_PREFIX = "builtin:"
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario that loads but is likely not what was meant (one line, like the errors)."""
 
 
 class ScenarioError(ValueError):
@@ -331,17 +344,40 @@ def _load_builtin(name: str) -> Scenario:
     return _parse_text(text, origin)
 
 
+def _file_kind(mode: int) -> str:
+    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a file"
+
+
 def _load_file(path: str) -> Scenario:
+    # what is not a regular file is refused before it is opened (a FIFO would block, a
+    # device never end), and so is a file larger than MAX_FILE_BYTES
     try:
-        raw = Path(path).read_bytes()
+        info = os.stat(path)
     except FileNotFoundError:
         raise ScenarioError(path, "", "no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(path, "", "is a directory, not a scenario file") from None
     except OSError as exc:
         raise ScenarioError(path, "", f"cannot read the file ({exc.strerror or exc})") from None
     except ValueError:  # a NUL character in the path
         raise ScenarioError(path, "", "not a valid path") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise ScenarioError(path, "", "is a directory, not a scenario file")
+    if not stat.S_ISREG(info.st_mode):
+        raise ScenarioError(path, "", f"not a regular file ({_file_kind(info.st_mode)})")
+    if info.st_size > MAX_FILE_BYTES:
+        raise ScenarioError(path, "", f"{info.st_size} bytes is more than the "
+                            f"{MAX_FILE_BYTES >> 20} MiB a scenario file may have")
+    try:
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(path, "", f"cannot read the file ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(path, "", f"is more than the {MAX_FILE_BYTES >> 20} MiB a scenario "
+                            "file may have")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -350,11 +386,56 @@ def _load_file(path: str) -> Scenario:
 
 
 def _parse_text(text: str, origin: str) -> Scenario:
+    too_deep = _deep_nesting(text)
+    if too_deep is not None:
+        line, key = too_deep
+        raise ScenarioError(origin, key, f"arrays nested more than {MAX_DEPTH} deep "
+                            f"(line {line}); no key of a scenario takes that")
     try:
         data = tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer too long to convert
         raise ScenarioError(origin, "", f"invalid TOML: {exc}") from None
+    except RecursionError:  # nesting the scan above did not see (inline tables)
+        raise ScenarioError(origin, "", "values nested too deep to read") from None
     return _Parser(origin).scenario(data, text)
+
+
+def _deep_nesting(text: str) -> tuple[int, str] | None:
+    """(line, key) where arrays open more than MAX_DEPTH deep, or None: found before the TOML
+    parser, which would recurse once per level. Strings and comments are skipped."""
+    depth, line, key, start = 0, 1, "", 0
+    i, size = 0, len(text)
+    while i < size:
+        c = text[i]
+        if c == "\n":
+            line += 1
+            if depth == 0:
+                start = i + 1
+        elif c == "#":
+            while i < size and text[i] != "\n":
+                i += 1
+            continue
+        elif c in "\"'":
+            quote = text[i : i + 3] if text[i : i + 3] in ('"""', "'''") else c
+            i += len(quote)
+            while i < size and not text.startswith(quote, i):
+                if text[i] == "\\" and quote[0] == '"':
+                    i += 1
+                elif text[i] == "\n":
+                    line += 1
+                i += 1
+            i += len(quote)
+            continue
+        elif c == "=" and depth == 0:
+            key = text[start:i].strip()
+        elif c == "[":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return line, key
+        elif c == "]":
+            depth = max(depth - 1, 0)
+        i += 1
+    return None
 
 
 # -- validation ----------------------------------------------------------------------------
@@ -560,6 +641,7 @@ class _Parser:
         measurement = self.measurement(top.get("measurement", {}))
         unknowns = self.unknowns(top.get("unknown", {}), kernels)
         data_spec = self.data(top["data"]) if "data" in top else None
+        self.warn_short_delays(terms)
         return Scenario(
             name=name,
             dt=dt,
@@ -579,6 +661,29 @@ class _Parser:
             source=text,
             origin=self.source,
         )
+
+    def warn_short_delays(self, terms: tuple[Term, ...]) -> None:
+        """Warn (`ScenarioWarning`) about a delay longer than 0 but shorter than dt: the
+        simulation reads it from the current step's own interpolant (less accurate) and no
+        estimator can resolve it from samples dt apart (``delay-id check`` says so)."""
+        for i, term in enumerate(terms):
+            for j, d in enumerate(term.delay):
+                where = f"terms[{i}].delay" + (f"[{j}]" if term.per_equation else "")
+                if isinstance(d, str):
+                    p = self.params[d]
+                    if p.kind == "unknown":
+                        continue
+                    value = p.value if p.kind == "constant" else (
+                        p.mean - abs(p.amplitude) if p.kind == "sine" else min(p.values))
+                    where = _join("params", d)
+                else:
+                    value = d
+                if 0.0 < value < self.dt:
+                    warnings.warn(ScenarioWarning(
+                        f"{self.source}: {where}: the delay {_show(value)} s is shorter than "
+                        f"dt = {_show(self.dt)} s; samples dt apart cannot resolve it"),
+                        stacklevel=4)
+                    return
 
     def name(self, value: Any) -> str:
         name = self.string(value, "name")

@@ -13,6 +13,7 @@ from . import core
 from .env import (
     action_error,
     action_space_for,
+    as_action,
     make_model,
     observation_space_for,
     parse_reset_options,
@@ -91,6 +92,7 @@ class DelayIdVectorEnv(VectorEnv):
         self._guess: dict = {}
         self.models: list[dict | None] = [None] * self.num_envs
         self._last_rows = np.full((self.num_envs, lay.width), np.nan)
+        self._started = False
 
     def log_metadata(self) -> dict[str, Any]:
         sc = self.scenario
@@ -145,14 +147,15 @@ class DelayIdVectorEnv(VectorEnv):
         infos: dict = {}
         self._reset_rows(mask, rows, infos)
         self._last_rows = rows
+        self._started = True
         return self._observation(rows), infos
 
     def step(self, actions):
-        if type(actions) is not np.ndarray or actions.dtype != np.float64:
-            actions = np.asarray(actions, dtype=np.float64)
-        if actions.shape != self._action_shape:
-            raise ValueError(f"actions must have shape {self._action_shape} (unknowns "
-                             f"{self.unknowns}), got {actions.shape}")
+        if type(actions) is not np.ndarray or actions.dtype != np.float64 or \
+                actions.shape != self._action_shape:
+            actions = as_action(actions, self._action_shape, self.unknowns)
+        if not self._started:  # as gymnasium's own vector envs
+            raise RuntimeError("step() called before reset(): call reset() first")
         lay = self._lay
         to_reset = self._needs_reset
         stepping = ~to_reset
