@@ -17,13 +17,20 @@ vector env's batch and return the same layout.
 
 from __future__ import annotations
 
+import collections.abc
 import copy
 import inspect
+import math
+import types
+import typing
 from typing import Any, ClassVar, Iterable
 
 import numpy as np
 
-__all__ = ["Estimator", "NotApplicable", "register", "make", "available", "ObservationError"]
+__all__ = [
+    "Estimator", "NotApplicable", "ObservationError", "available", "check_params", "make",
+    "register",
+]
 
 _REGISTRY: dict[str, type["Estimator"]] = {}
 
@@ -59,16 +66,86 @@ def estimator_class(name: str) -> type["Estimator"]:
 
 
 def make(name: str, **params: Any) -> "Estimator":
-    """Build a registered estimator by name with the given parameters."""
+    """Build a registered estimator by name with the given parameters.
+
+    Raises
+    ------
+    ValueError
+        For an unknown estimator or parameter, or a value of the wrong kind (`check_params`).
+    """
     cls = estimator_class(name)
+    check_params(cls, params)
+    return cls(**params)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
+
+
+def _matches(value: Any, hint: Any) -> bool:
+    """Whether `value` is of the kind the annotation `hint` says (the hints of an estimator's
+    ``__init__``: float, int, str, bool, None, Sequence[...] and unions of those)."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(value, h) for h in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is float:
+        return _is_real(value) and math.isfinite(float(value))
+    if hint is int:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if hint is bool:
+        return isinstance(value, (bool, np.bool_))
+    if hint is str:
+        return isinstance(value, str)
+    if origin in (collections.abc.Sequence, list, tuple):
+        (item,) = typing.get_args(hint) or (Any,)
+        return isinstance(value, (list, tuple, np.ndarray)) and not isinstance(value, str) and all(
+            _matches(v, item) for v in value)
+    return True  # anything else is the estimator's own check
+
+
+def _describe(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        parts = [_describe(h) for h in typing.get_args(hint)]
+        return ", ".join(parts[:-1]) + " or " + parts[-1] if len(parts) > 1 else parts[0]
+    if origin in (collections.abc.Sequence, list, tuple):
+        (item,) = typing.get_args(hint) or (Any,)
+        inner = _describe(item)
+        if inner.startswith("a list of "):
+            return "a list of lists of " + inner[len("a list of "):]
+        for article in ("a ", "an "):
+            if inner.startswith(article):
+                return "a list of " + inner[len(article):] + "s"
+        return "a list of " + inner
+    return {float: "a finite number", int: "an integer", bool: "true or false",
+            str: "a string", type(None): "none"}.get(hint, str(hint))
+
+
+def check_params(cls: type["Estimator"], params: dict[str, Any]) -> None:
+    """Refuse a parameter the estimator does not have, or a value of the wrong kind for its
+    ``__init__`` annotation (a string where a number is expected, true for a number, ...);
+    ranges are the estimator's own check at reset.
+
+    Raises
+    ------
+    ValueError
+        Naming the estimator, the parameter, what is allowed and the value.
+    """
     valid = cls._param_names()
     bad = [k for k in params if k not in valid]
     if bad:
         raise ValueError(
-            f"{name}: unknown parameter(s) {', '.join(bad)}; its parameters are: "
+            f"{cls.name}: unknown parameter(s) {', '.join(bad)}; its parameters are: "
             f"{', '.join(valid) or '(none)'}"
         )
-    return cls(**params)
+    hints = typing.get_type_hints(cls.__init__)
+    for key, value in params.items():
+        hint = hints.get(key)
+        if hint is not None and not _matches(value, hint):
+            raise ValueError(f"{cls.name}: {key} must be {_describe(hint)}, got {value!r}")
 
 
 class Estimator:

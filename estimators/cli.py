@@ -31,6 +31,50 @@ class UsageError(ValueError):
     """A bad argument: reported on one line with exit code 2."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``delay-id run: --seed -1: ...``) and
+    exit code 2, like every other error of the command line."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+def seed_value(text: str) -> int:
+    """An episode seed: an integer >= 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer seed (>= 0)") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative; a seed is an integer >= 0")
+    return value
+
+
+def check_estimator_params(name: str | None, params: dict[str, Any]) -> None:
+    """Refuse ``--set`` values the estimator cannot take, naming the option (`UsageError`)."""
+    if name is None:
+        return
+    import estimators
+    from .base import check_params, estimator_class
+
+    if name not in estimators.available():
+        raise UsageError(f"--estimator {name}: unknown estimator; available: "
+                         f"{', '.join(estimators.available())}")
+    try:
+        check_params(estimator_class(name), params)
+    except ValueError as exc:
+        key = next((k for k in params if f" {k} " in f" {exc} "), None)
+        shown = f"--set {key}={params[key]!r}: " if key is not None else "--set: "
+        raise UsageError(shown + str(exc)) from None
+
+
+def check_guesses(guess: dict[str, Any]) -> None:
+    """``--guess`` values are finite numbers (the bounds are the environment's check)."""
+    for name, value in guess.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise UsageError(f"--guess {name}={value!r}: a guess is a finite number")
+
+
 def parse_value(text: str) -> Any:
     """A command-line value as data (never evaluated as code): a number, true/false/none, a
     comma-separated list of numbers, or else the string itself."""
@@ -169,6 +213,8 @@ def cmd_fit(args) -> int:
 
     params = parse_assignments(args.set, "--set")
     guess = parse_assignments(args.guess, "--guess")
+    check_estimator_params(args.estimator, params)
+    check_guesses(guess)
     columns = parse_columns(args.columns)
     model = resolve_scenario(args.model)
     if args.data is None and model.data is None:
@@ -182,6 +228,8 @@ def cmd_run(args) -> int:
 
     params = parse_assignments(args.set, "--set")
     guess = parse_assignments(args.guess, "--guess")
+    check_estimator_params(args.estimator, params)
+    check_guesses(guess)
     sc = resolve_scenario(args.scenario)
     if sc.data is not None:  # a model with its data: fit it
         return _fit_and_report(None, sc, args, estimator=args.estimator, params=params,
@@ -264,17 +312,19 @@ def _add_common_scenario(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     import estimators
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="delay-id",
         description="On-line delay identification in time-delay systems "
         "(Drakunov, Perruquetti, Richard, Belkoura 2006).",
+        epilog="Exit codes: 0 done; 1 done, but a log file could not be written (or a compare "
+        "cell failed); 2 a bad argument, file or data (one line says what and where).",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     sub.required = True
 
     p = sub.add_parser("demo", help="run Example 1 with Algorithm A and print a summary")
     p.add_argument("--log-dir", default="runs", help="where the .rrd and .mcap logs go (./runs)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("run", help="run one estimator on one scenario")
@@ -285,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an estimator parameter (repeatable), e.g. --set gain=0.3")
     p.add_argument("--guess", action="append", metavar="NAME=VALUE",
                    help="override an unknown's initial guess (repeatable)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--log-dir", default=None, help="write .rrd and .mcap logs there")
     p.add_argument("--method", choices=("rk4", "euler"), default="rk4")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -308,7 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override an unknown's initial guess (repeatable)")
     p.add_argument("--columns", default=None, metavar="ROLE=NAME,...",
                    help="the file's names of the columns, e.g. t=TimeStamp,x0=temperature,u0=heater")
-    p.add_argument("--seed", type=int, default=0, help="draws the guesses the model leaves open")
+    p.add_argument("--seed", type=seed_value, default=0,
+                   help="draws the guesses the model leaves open")
     p.add_argument("--log-dir", default=None,
                    help="where the .rrd and .mcap logs and the plot go (./runs)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -319,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("check", help="is the scenario identifiable over its episode?")
     _add_common_scenario(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check)
 
@@ -338,6 +389,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the subcommands that step environments and estimators (and so need the compiled kernels)
+COMPILING = ("demo", "run", "fit", "compare", "check", "figures")
+
+
+def _one_line_warnings() -> None:
+    """Show a scenario's warnings as one line on stderr, like the errors."""
+    import warnings
+
+    from delay_env.scenario import ScenarioWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, ScenarioWarning):
+            print(f"warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``delay-id``; returns the exit code."""
     from delay_env import DataError, ScenarioError
@@ -345,12 +417,30 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from .base import NotApplicable
 
+    _one_line_warnings()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        if args.command in COMPILING:
+            from .warmup import ensure_compiled
+
+            ensure_compiled()
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a reader that went away shows here, not at exit
+        return code
+    except BrokenPipeError:
+        # the reader went away (``delay-id check x | head``): stop quietly, as Unix tools do
+        # (before OSError below: a broken pipe is one)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (ScenarioError, DataError, NotApplicable, UsageError, LoggingError) as exc:
         print(f"delay-id {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"delay-id {args.command}: out of memory (a smaller scenario, fewer seeds, or a "
+              "larger memory budget: DELAY_ID_MEMORY_BUDGET)", file=sys.stderr)
         return 2
     except (ValueError, TypeError, OSError) as exc:
         # bad parameters, unwritable directories, missing files: one line, exit 2
@@ -360,12 +450,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        # the reader went away (``delay-id check x | head``): stop quietly
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

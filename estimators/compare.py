@@ -33,6 +33,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -160,9 +161,17 @@ def _applicability(sc, est: Estimator, seed: int, method: str) -> str | None:
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
-    """Run one cell; returns ``{"index", "rows", "series"}`` (rows: list of dicts, one per seed;
-    series: what the plots need, or None). Never raises for a cell that does not apply
-    (status "not applicable") or fails (status "error", the exception in ``reason``)."""
+    """Run one cell; returns ``{"index", "rows", "series", "span"}`` (rows: list of dicts, one
+    per seed; series: what the plots need, or None; span: its start and end, wall-clock
+    seconds). Never raises for a cell that does not apply (status "not applicable") or fails
+    (status "error", the exception in ``reason``)."""
+    began = time.time()
+    result = _run_cell(cell)
+    result["span"] = (began, time.time())
+    return result
+
+
+def _run_cell(cell: Cell) -> dict[str, Any]:
     from . import make
     from .runner import run_batch
 
@@ -469,7 +478,10 @@ def _run_local(cells: list[Cell], workers: int, bar) -> list[dict]:
     return [results[c.index] for c in cells]
 
 
-def _run_ray(cells: list[Cell], address: str, bar) -> list[dict]:
+def _run_ray(cells: list[Cell], address: str, bar, workers: int | None = None) -> list[dict]:
+    """The cells as Ray tasks, at most `workers` in flight (None: as many as the cluster's
+    CPUs). A local cluster (``address`` "local") gets `workers` CPUs, or the machine's, and
+    binds to 127.0.0.1 only."""
     try:
         import ray as ray_module
     except ImportError as exc:  # pragma: no cover - ray is an optional dependency
@@ -477,14 +489,17 @@ def _run_ray(cells: list[Cell], address: str, bar) -> list[dict]:
     started = False
     if not ray_module.is_initialized():
         if address in (None, "", "local"):
-            ray_module.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                            configure_logging=False)
+            ray_module.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                            log_to_driver=False, configure_logging=False,
+                            _node_ip_address="127.0.0.1")
         else:
             ray_module.init(address=address, log_to_driver=False, configure_logging=False)
         started = True
     try:
         task = ray_module.remote(num_cpus=1)(run_cell)
-        pending = [task.remote(cell) for cell in cells]
+        queue = list(cells)
+        limit = workers or len(queue)
+        pending = [task.remote(queue.pop(0)) for _ in range(min(limit, len(queue)))]
         results: dict[int, dict] = {}
         while pending:
             done, pending = ray_module.wait(pending, num_returns=1)
@@ -493,6 +508,8 @@ def _run_ray(cells: list[Cell], address: str, bar) -> list[dict]:
                 results[res["index"]] = res
                 if bar is not None:
                     bar.update(1)
+                if queue:
+                    pending.append(task.remote(queue.pop(0)))
         return [results[c.index] for c in cells]
     finally:
         if started:
@@ -505,7 +522,7 @@ def compare(
     seeds,
     *,
     grid: Mapping[str, Any] | None = None,
-    workers: int = 1,
+    workers: int | None = None,
     ray: str | None = None,
     log_dir=None,
     out=None,
@@ -527,12 +544,14 @@ def compare(
         key -> list of values; the comparison runs the product of all lists. Keys: estimator
         parameters, scenario overrides (``measurement.noise_std``, ``dt``, ...) or ``method``
         (see the module docstring). A single value is a fixed setting.
-    workers : int
-        Local processes (``concurrent.futures.ProcessPoolExecutor``, spawned); 1 runs in this
-        process.
+    workers : int, optional
+        Cells run at once: local processes (``concurrent.futures.ProcessPoolExecutor``,
+        spawned; None or 1 runs in this process), or Ray tasks in flight (None: as many as the
+        cluster has CPUs).
     ray : str, optional
         Run the cells as Ray tasks instead: an address (``"auto"``, ``"ray://host:10001"``) or
-        ``"local"`` for a local cluster (``ray.init(num_cpus=2)``). Same rows as local runs.
+        ``"local"`` for a local cluster on this machine (`workers` CPUs, or all of its cores;
+        bound to 127.0.0.1). Same rows as local runs.
     log_dir : path, optional
         Write each cell's episodes (.rrd and .mcap) to
         ``log_dir/<scenario>/<estimator>[__<params>__<hash>]/``.
@@ -558,15 +577,16 @@ def compare(
     """
     import pandas as pd
 
-    if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
+    if workers is not None and (not isinstance(workers, (int, np.integer))
+                                or isinstance(workers, bool) or workers < 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     cells = build_cells(scenarios, estimators, seeds, grid=grid, log_dir=log_dir, method=method)
     bar = _bar(len(cells), progress, "compare")
     try:
         if ray is not None:
-            results = _run_ray(cells, ray, bar)
+            results = _run_ray(cells, ray, bar, None if workers is None else int(workers))
         else:
-            results = _run_local(cells, int(workers), bar)
+            results = _run_local(cells, int(workers or 1), bar)
     finally:
         if bar is not None:
             bar.close()
@@ -780,7 +800,7 @@ def parse_compare_args(args) -> dict[str, Any]:
         raise UsageError("--estimator: give at least one estimator")
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: must be >= 1")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be >= 1")
     scenarios = []
     for s in args.scenario:
@@ -874,9 +894,12 @@ def add_compare_parser(subparsers) -> Any:
     p.add_argument("--grid", action="append", metavar="KEY=V1,V2,...",
                    help="run every value (repeatable: the product of all grids)")
     p.add_argument("--out", required=True, metavar="DIR", help="where results and plots go")
-    p.add_argument("--workers", type=int, default=1, metavar="K", help="local processes (1)")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="cells at once: local processes (default 1), or Ray tasks in flight "
+                   "(default: the cluster's CPUs)")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run the cells as Ray tasks (no address: a local 2-CPU cluster)")
+                   help="run the cells as Ray tasks (no address: a local cluster on this "
+                   "machine's cores, or --workers of them, bound to 127.0.0.1)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
                    help="write every episode's .rrd and .mcap there")
     p.add_argument("--json", action="store_true", help="print one JSON object")

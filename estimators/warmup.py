@@ -1,0 +1,78 @@
+"""The first run on a machine compiles the simulation core and the estimators' kernels (numba,
+cached on disk afterwards): say so before it starts, show that the process is alive while it
+lasts, and say how long it took, instead of minutes of silence.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from typing import TextIO
+
+__all__ = ["COLD_COMPILE", "is_cold", "ensure_compiled"]
+
+#: what the first run costs, measured with an empty cache on a 2-core machine (README)
+COLD_COMPILE = "about 4 minutes on 2 cores"
+#: seconds between two "still compiling" lines
+HEARTBEAT = 30.0
+
+
+def _dispatchers():
+    from delay_env import core
+
+    from . import _sliding_kernels as kern
+
+    return (core.reset_envs, core.step_envs, core.batch_outcome, kern.sliding_mode_update)
+
+
+def is_cold() -> bool:
+    """Whether some kernel a run needs is not in numba's cache yet (or its source changed
+    since it was cached). When the cache cannot be inspected, False (say nothing)."""
+    try:
+        return any(not d._cache._cache_file._load_index() for d in _dispatchers())
+    except Exception:  # numba's cache layout is not its public API
+        return False
+
+
+def _heartbeat(stop: threading.Event, stream: TextIO, start: float) -> None:
+    while not stop.wait(HEARTBEAT):
+        print(f"  ... still compiling ({time.perf_counter() - start:.0f} s)", file=stream,
+              flush=True)
+
+
+def ensure_compiled(stream: TextIO | None = None) -> float | None:
+    """Compile (or load) the kernels of a run now, with a notice when they are not cached:
+    one line before, one every `HEARTBEAT` seconds, one after. Returns the seconds it took when
+    it compiled, else None."""
+    if not is_cold():
+        return None
+    stream = stream or sys.stderr
+    print(f"compiling the simulation core and the estimators for this machine, once "
+          f"({COLD_COMPILE}; later runs load them from the cache) ...", file=stream, flush=True)
+    start = time.perf_counter()
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeat, args=(stop, stream, start), daemon=True)
+    beat.start()
+    try:
+        _compile()
+    finally:
+        stop.set()
+        beat.join()
+    seconds = time.perf_counter() - start
+    print(f"compiled in {seconds:.0f} s", file=stream, flush=True)
+    return seconds
+
+
+def _compile() -> None:
+    """One step of Example 1 through the env and Algorithm A: every kernel a run calls."""
+    from delay_env import DelayIdEnv
+
+    from .base import make
+
+    env = DelayIdEnv("example1")
+    obs, info = env.reset(seed=0)
+    est = make("algorithm_a")
+    estimate = est.reset(info["model"])
+    obs, *_ = env.step(estimate)
+    est(obs)

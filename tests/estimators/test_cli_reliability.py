@@ -1,0 +1,124 @@
+"""The command line under bad options, broken pipes, memory exhaustion and a first run: one
+line, the documented exit code, and no silent minutes."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from estimators import cli
+from estimators.cli import main
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["run", "example1", "--seed", "-1"], "--seed"),
+    (["run", "example1", "--seed", "x"], "--seed"),
+    (["run", "example1", "--set", "gain=abc"], "--set gain='abc'"),
+    (["run", "example1", "--set", "gain=true"], "gain must be"),
+    (["run", "example1", "--set", "residual_filter=abc"], "residual_filter must be"),
+    (["run", "example1", "--set", "savgol_order=2.5"], "savgol_order must be an integer"),
+    (["run", "example1", "--set", "nosuch=1"], "unknown parameter"),
+    (["run", "example1", "--guess", "h=abc"], "--guess h='abc'"),
+    (["run", "example1", "--estimator", "nosuch"], "unknown estimator"),
+    (["fit", "x.csv", "--model", "example1", "--seed", "-3"], "--seed"),
+    (["compare", "example1", "--estimator", "algorithm_a", "--out", "o", "--seeds", "x"], "--seeds"),
+])
+def test_every_bad_option_is_one_line_naming_it(capsys, argv, text):
+    code, out, err = _run_exit(capsys, argv)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0], err
+
+
+def _run_exit(capsys, argv):
+    try:
+        return _run(capsys, *argv)
+    except SystemExit as exc:  # argparse's errors exit from inside parse_args
+        out, err = capsys.readouterr()
+        return exc.code, out, err
+
+
+def test_a_broken_pipe_ends_quietly():
+    """``delay-id check example1 | head -1``: the reader goes away, delay-id exits 0 and says
+    nothing (no BrokenPipeError)."""
+    if shutil.which("head") is None:
+        pytest.skip("no head command")
+    proc = subprocess.run(
+        f"set -o pipefail; '{sys.executable}' -m estimators.cli check example1 | head -1",
+        shell=True, executable="/bin/bash", capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "Error" not in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stdout.strip()
+
+
+def test_running_out_of_memory_is_one_line(capsys, monkeypatch):
+    def exhausted(args):
+        raise MemoryError
+
+    monkeypatch.setattr(cli, "cmd_check", exhausted)
+    code, out, err = _run_exit(capsys, ["check", "example1"])
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "out of memory" in err
+
+
+def test_a_cold_cache_is_announced_and_alive(capsys, monkeypatch):
+    """With the kernels not cached, the notice comes before the compile, heartbeat lines while
+    it lasts, and the time it took after."""
+    from estimators import warmup
+
+    monkeypatch.setattr(warmup, "is_cold", lambda: True)
+    monkeypatch.setattr(warmup, "HEARTBEAT", 0.05)
+    real = warmup._compile
+
+    def slow():
+        import time
+
+        time.sleep(0.2)
+        real()
+
+    monkeypatch.setattr(warmup, "_compile", slow)
+    code, out, err = _run(capsys, "run", "example1", "--json")
+    assert code == 0
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("compiling the simulation core") and warmup.COLD_COMPILE in lines[0]
+    assert any("still compiling" in line for line in lines[1:-1])
+    assert lines[-1].startswith("compiled in")
+
+
+def test_a_warm_cache_says_nothing(capsys, monkeypatch):
+    from estimators import warmup
+
+    monkeypatch.setattr(warmup, "is_cold", lambda: False)
+    code, out, err = _run(capsys, "run", "example1", "--json")
+    assert code == 0 and err == ""
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
+def test_ray_runs_as_many_cells_at_once_as_asked():
+    """A local Ray cluster of `workers` CPUs, bound to 127.0.0.1: at most that many cells in
+    flight, and that many at some point."""
+    import ray
+
+    from estimators.compare import _run_ray, build_cells
+
+    cells = build_cells(["example1"], [("algorithm_a", {}), ("algorithm_b", {}),
+                                       ("algorithm_c", {}), ("gradient", {})], 2)
+    for workers in (1, 2):
+        results = _run_ray(cells, "local", None, workers)
+        spans = sorted(r["span"] for r in results)
+        events = sorted([(a, 1) for a, _ in spans] + [(b, -1) for _, b in spans])
+        in_flight, most = 0, 0
+        for _, step in events:
+            in_flight += step
+            most = max(most, in_flight)
+        assert most == workers, (workers, spans)
+        assert not ray.is_initialized()
