@@ -35,6 +35,7 @@ rewards a small switching function instead).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -289,6 +290,13 @@ class RecordedEpisode:
     @property
     def has_truth(self) -> bool:
         return self.truth is not None
+
+    @functools.cached_property
+    def residual_scale(self) -> np.ndarray:
+        """RMS of x' over the episode, shape (n,) (1 where it is 0): the switching function's
+        scale, for a reward without a truth."""
+        scale = np.sqrt(np.mean(self.xdot_estimate**2, axis=0))
+        return np.where(scale > 0, scale, 1.0)
 
 
 def _shift_time(model: Scenario, offset: float) -> tuple[tuple[Param, ...], Forcing | None]:

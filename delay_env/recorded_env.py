@@ -10,12 +10,12 @@ file with several seeds (and so several guesses), at once.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -82,12 +82,97 @@ def load_data(model: Scenario, data=None, columns=None) -> list[Recording]:
     return recordings
 
 
+@nb.njit(cache=True, nogil=True)
+def _step_histories(idx, ks, xs, slopes, thetas, hist, sigs, pi, pf, out, work):
+    """For each sub-env idx[a]: store its sample ks[a] (x = xs[a], x' = slopes[a]) in its
+    history, then Delta(t_k, theta_a) (32) at its action thetas[a] into out[a] (n,)."""
+    n = xs.shape[1]
+    U = thetas.shape[1]
+    width = sigs.shape[1]
+    dt = pf[core._fseg(pi, core.FS_SCAL)]
+    pv = np.empty(max(core._dim(pi, core.D_P_), 1))
+    delta = np.empty(n)
+    jac = np.empty((n, max(U, 1)))
+    sflat = sigs.reshape(-1)
+    tflat = thetas.reshape(-1)
+    dflat = slopes.reshape(-1)
+    for a in range(idx.shape[0]):
+        i = idx[a]
+        k = ks[a]
+        core.history_push(hist, i, k, xs[a], slopes[a], slopes[a], pi, pf)
+        core.residual_and_jacobian_at(k * dt, k, hist, i, sflat, i * width, pi, pf, tflat, a * U,
+                                      dflat, a * n, pv, delta, jac, work, 0)
+        for l in range(n):
+            out[a, l] = delta[l]
+
+
+class _Histories:
+    """The core's arrays of the sub-envs whose episodes have a recorded past of W steps: one
+    packed plant, a history column and a packed input row per sub-env."""
+
+    def __init__(self, sc: Scenario, W: int, num_envs: int, model: Scenario):
+        self.scenario, self.W, self.model = sc, W, model
+        self.capacity = signal_capacity(sc, [])
+        M = core.ring_size(core.history_length(sc))
+        require_memory(8.0 * 5 * sc.states * (M + W + 1) * num_envs,
+                       f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
+                       f"{num_envs} sub-env{'s' if num_envs != 1 else ''})", model.origin,
+                       history_cause(model))
+        self.num_envs = num_envs
+        self.work = np.zeros(core.work_size(sc) + len(sc.terms) * sc.states + 2 * sc.states + 16)
+        self.signals: dict[int, Any] = {}
+        self._pack()
+
+    def _pack(self) -> None:
+        sc = self.scenario
+        self.pi, self.pf = core.pack_plant(sc, **self.capacity._asdict(),
+                                           history=core.history_length(sc), past_points=self.W)
+        rows = core.history_rows(self.pi)
+        old = getattr(self, "hist", None)
+        self.hist = old if old is not None and old.shape[0] == rows else np.zeros(
+            (rows, self.num_envs, 5, sc.states))
+        self.sigs = pack_signals([self.signals.get(i) or _NO_INPUT[sc.inputs]
+                                  for i in range(self.num_envs)], self.capacity, sc.inputs)
+
+    def start(self, i: int, ep: RecordedEpisode) -> None:
+        """Sub-env i starts `ep`: its recorded past, its input, its first sample."""
+        wanted = signal_capacity(ep.scenario, [ep.signal])
+        if any(w > c for w, c in zip(wanted, self.capacity)):  # a longer input than so far
+            self.capacity = type(wanted)(*(max(w, c) for w, c in zip(wanted, self.capacity)))
+            self.signals[i] = ep.signal
+            self._pack()
+        else:
+            self.signals[i] = ep.signal
+            self.sigs[i] = pack_signals([ep.signal], self.capacity, ep.scenario.inputs)[0]
+        if ep.past is not None:
+            core.fill_past(self.hist, i, ep.past.values, ep.past.slopes, self.pi, self.pf)
+        slope = ep.xdot_estimate
+        core.history_push(self.hist, i, 0, ep.x[0], slope[0], slope[0], self.pi, self.pf)
+
+
+def _empty_input(p: int):
+    from .signals import sampled_input
+
+    return sampled_input(0.0, 1.0, np.zeros((1, p)))
+
+
+class _NoInputs(dict):
+    """An input of zeros per channel count, for the rows of sub-envs not started yet."""
+
+    def __missing__(self, p: int):
+        self[p] = _empty_input(p)
+        return self[p]
+
+
+_NO_INPUT = _NoInputs()
+
+
 class _Playback:
     """N sub-envs stepping through recorded episodes; sub-env i plays data file i mod F.
 
-    The switching function of an action is evaluated on a history of the data (the core's
-    ring, with the episode's recorded past), one per distinct (file, segment) in play, so the
-    sub-envs that step through the same data share it.
+    The switching function of an action is evaluated on each sub-env's own history of its
+    data (the core's ring, with the episode's recorded past), all sub-envs with the same
+    recorded-past length in one compiled call per step.
     """
 
     def __init__(self, model: Scenario, recordings: list[Recording], num_envs: int):
@@ -110,15 +195,14 @@ class _Playback:
         self.files = np.arange(N) % len(recordings)
         self.current = np.zeros(N, dtype=np.int64)  # segment in play
         self.k = np.zeros(N, dtype=np.int64)
-        # the data history each sub-env steps: sub-envs started together on the same data
-        # share one (they stay in lockstep)
-        self.group_of: list[tuple[int, int, int] | None] = [None] * N
-        self._starts = 0
+        self.playing: list[RecordedEpisode | None] = [None] * N
+        self._stack: dict[str, np.ndarray] = {}  # the episodes in play, stacked (_restack)
+        self._which = np.zeros(N, dtype=np.int64)  # each sub-env's row in the stack
         self.steps_in_play = np.zeros(N, dtype=np.int64)  # steps of each sub-env's episode
         self.U = model.action_size
         n, p, U = model.states, model.inputs, self.U
         self.layout = core.OutputLayout(n, p, U)
-        self.groups: dict[tuple[int, int], dict[str, Any]] = {}
+        self.histories: dict[int, _Histories] = {}  # by recorded-past length W
         self.low = action_space_for(model).low
         self.inv_range = 1.0 / (action_space_for(model).high - self.low)
 
@@ -133,69 +217,71 @@ class _Playback:
                                 "not; the observations of one environment must agree")
         return self._episodes[key]
 
-    def _group(self, key: tuple[int, int, int]) -> dict[str, Any]:
-        """The data history of (file, segment, start), with the episode's samples pushed up to
-        its sub-envs' step."""
-        if key in self.groups:
-            return self.groups[key]
-        ep = self.episode(key[0], key[1])
-        sc = ep.scenario
-        capacity = signal_capacity(sc, [ep.signal])
-        W = ep.segment.past_points
-        M = core.ring_size(core.history_length(sc))
-        require_memory(8.0 * 5 * sc.states * (M + W + 1), f"the history of {M:.3g} grid points "
-                       f"({sc.h_max:g} s at dt = {sc.dt:g} s)", self.model.origin,
-                       history_cause(self.model))
-        pi, pf = core.pack_plant(sc, **capacity._asdict(), history=core.history_length(sc),
-                                 past_points=W)
-        hist = np.zeros((core.history_rows(pi), 1, 5, sc.states))
-        if ep.past is not None:
-            core.fill_past(hist, 0, ep.past.values, ep.past.slopes, pi, pf)
-        slope = ep.xdot_estimate
-        core.history_push(hist, 0, 0, ep.x[0], slope[0], slope[0], pi, pf)
-        sig = pack_signals([ep.signal], capacity, sc.inputs)[0]
-        work = np.zeros(core.work_size(sc) + len(sc.terms) * sc.states + 2 * sc.states + 16)
-        scale = np.sqrt(np.mean(slope**2, axis=0))
-        group = {"episode": ep, "pi": pi, "pf": pf, "hist": hist, "sig": sig, "work": work,
-                 "k": 0, "inv_scale": 1.0 / np.where(scale > 0, scale, 1.0)}
-        self.groups[key] = group
-        return group
-
     def start(self, mask: np.ndarray, segments: np.ndarray) -> np.ndarray:
         """Start the episodes of `segments` (N,) in the sub-envs of mask; output rows (N, width)
         of their first observation (the others' rows are NaN)."""
-        lay = self.layout
-        rows = np.full((self.num_envs, lay.width), np.nan)
-        self._starts += 1
+        rows = np.full((self.num_envs, self.layout.width), np.nan)
         for i in np.flatnonzero(mask):
             f = int(self.files[i])
             self.current[i] = int(segments[i]) % len(self.segments[f])
+            ep = self.episode(f, int(self.current[i]))
+            W = ep.segment.past_points
+            if W not in self.histories:
+                self.histories[W] = _Histories(ep.scenario, W, self.num_envs, self.model)
+            self.histories[W].start(int(i), ep)
+            self.playing[i] = ep
             self.k[i] = 0
-            self.group_of[i] = (f, int(self.current[i]), self._starts)
-        live = set(self.group_of)
-        for key in [key for key in self.groups if key not in live]:
-            del self.groups[key]  # no sub-env plays it any more
-        for i in np.flatnonzero(mask):
-            ep = self._group(self.group_of[i])["episode"]
             self.steps_in_play[i] = ep.steps
-            self._observe(rows, i, ep, 0)
+        self._restack()
+        self._observe(rows, np.flatnonzero(mask))
         return rows
 
-    def _observe(self, rows: np.ndarray, idx, ep: RecordedEpisode, k: int) -> None:
-        """Fill rows[idx] (one sub-env or an index array) with sample k of `ep`."""
+    def _restack(self) -> None:
+        """Stack the samples of the episodes in play (each once, however many sub-envs play
+        it), padded to the longest, so a step gathers every sub-env's sample at once."""
+        unique: dict[int, int] = {}
+        eps: list[RecordedEpisode] = []
+        for i, ep in enumerate(self.playing):
+            if ep is None:
+                continue
+            if id(ep) not in unique:
+                unique[id(ep)] = len(eps)
+                eps.append(ep)
+            self._which[i] = unique[id(ep)]
+        length = max(ep.steps for ep in eps) + 1
+
+        def stacked(get, width):
+            out = np.full((len(eps), length, width), np.nan)
+            for e, ep in enumerate(eps):
+                values = get(ep)
+                if values is not None:
+                    out[e, : values.shape[0]] = values
+            return out
+
+        n, p, U = self.model.states, self.model.inputs, self.U
+        dt = self.template.dt
+        self._stack = {
+            "x": stacked(lambda ep: ep.x, n), "xdot": stacked(lambda ep: ep.xdot, n),
+            "u": stacked(lambda ep: ep.u, p), "udot": stacked(lambda ep: ep.udot, p),
+            "slope": stacked(lambda ep: ep.xdot_estimate, n),
+            "truth": stacked(lambda ep: ep.truth, U),
+            "w": stacked(lambda ep: _forcing(ep.scenario, dt * np.arange(ep.steps + 1)), n),
+            "scale": np.array([ep.residual_scale for ep in eps]),
+            "has_truth": np.array([ep.truth is not None for ep in eps]),
+        }
+
+    def _observe(self, rows: np.ndarray, idx: np.ndarray) -> None:
+        """Fill rows[idx] with each sub-env's sample at its step."""
         lay = self.layout
-        sc = ep.scenario
-        rows[idx, lay.t] = k * sc.dt
-        rows[idx, lay.x] = ep.x[k]
-        if ep.xdot is not None:
-            rows[idx, lay.xdot] = ep.xdot[k]
-        rows[idx, lay.u] = ep.u[k]
-        rows[idx, lay.udot] = ep.udot[k]
-        if sc.forcing is not None:
-            rows[idx, lay.w] = np.asarray(sc.forcing.amplitude) * math.sin(
-                sc.forcing.omega * k * sc.dt + sc.forcing.phase)
-        if ep.truth is not None:
-            rows[idx, lay.truth] = ep.truth[k]
+        e, ks = self._which[idx], self.k[idx]
+        st = self._stack
+        rows[idx, lay.t] = (ks * self.template.dt)[:, None]
+        rows[idx, lay.x] = st["x"][e, ks]
+        rows[idx, lay.xdot] = st["xdot"][e, ks]
+        rows[idx, lay.u] = st["u"][e, ks]
+        rows[idx, lay.udot] = st["udot"][e, ks]
+        rows[idx, lay.w] = st["w"][e, ks]
+        rows[idx, lay.truth] = st["truth"][e, ks]
         rows[idx, lay.reward] = 0.0
         rows[idx, lay.diverged] = 0.0
 
@@ -203,35 +289,29 @@ class _Playback:
         """Advance the sub-envs of mask by one sample holding the estimates theta (N, U)."""
         lay = self.layout
         rows = np.full((self.num_envs, lay.width), np.nan)
-        by_group: dict[tuple[int, int, int], list[int]] = {}
-        for i in np.flatnonzero(mask):
-            by_group.setdefault(self.group_of[i], []).append(int(i))
-        for key, members in by_group.items():
-            group = self._group(key)
-            ep: RecordedEpisode = group["episode"]
-            idx = np.asarray(members)
-            k = int(self.k[idx[0]]) + 1  # a group's sub-envs step together
-            if group["k"] < k:
-                slope = ep.xdot_estimate
-                core.history_push(group["hist"], 0, k, ep.x[k], slope[k], slope[k], group["pi"],
-                                  group["pf"])
-                group["k"] = k
+        stepping = np.flatnonzero(mask)
+        self.k[stepping] += 1
+        st = self._stack
+        dt = self.template.dt
+        for W, hist in self.histories.items():
+            idx = stepping if len(self.histories) == 1 else np.array(
+                [i for i in stepping if self.playing[i].segment.past_points == W], dtype=np.int64)
+            if idx.size == 0:
+                continue
+            e, ks = self._which[idx], self.k[idx]
             actions = np.ascontiguousarray(theta[idx])
-            delta = np.empty((idx.size, ep.scenario.states))
-            core.residuals_of_actions(k, group["hist"], 0, group["sig"], group["pi"],
-                                      group["pf"], actions, np.ascontiguousarray(
-                                          ep.xdot_estimate[k]), delta, group["work"])
-            dt = ep.scenario.dt
-            self.k[idx] = k
-            self._observe(rows, idx, ep, k)
+            delta = np.empty((idx.size, self.model.states))
+            _step_histories(idx, ks, st["x"][e, ks], st["slope"][e, ks], actions, hist.hist,
+                            hist.sigs, hist.pi, hist.pf, delta, hist.work)
+            self._observe(rows, idx)
             rows[idx, lay.residual] = delta
-            if ep.truth is not None:
-                err = actions - ep.truth[k]
+            if st["has_truth"][e].all():
+                err = actions - st["truth"][e, ks]
                 rows[idx, lay.error] = err
                 if self.U:
                     rows[idx, lay.reward] = -dt * np.mean(np.abs(err) * self.inv_range, axis=1)
             else:
-                rows[idx, lay.reward] = -dt * np.mean(np.abs(delta) * group["inv_scale"], axis=1)
+                rows[idx, lay.reward] = -dt * np.mean(np.abs(delta) / st["scale"][e], axis=1)
         return rows
 
     def done(self, i: int) -> bool:
@@ -240,7 +320,7 @@ class _Playback:
     def model_of(self, i: int, guess: np.ndarray, obs: dict) -> dict:
         """What an estimator may know at reset (as `delay_env.env.make_model`), plus the
         recorded past, the data's time offset and the suggested differentiator window."""
-        ep = self.episode(int(self.files[i]), int(self.current[i]))
+        ep = self.playing[i]
         sc = ep.scenario
         space = action_space_for(sc)
         return {
@@ -513,6 +593,14 @@ class RecordedVectorEnv(VectorEnv):
 
 
 # -- shared helpers ------------------------------------------------------------------------
+def _forcing(sc: Scenario, t: np.ndarray) -> np.ndarray | None:
+    """W(t) of the known forcing (Remark 1) at times t (K,), shape (K, n); None without one."""
+    if sc.forcing is None:
+        return None
+    return np.asarray(sc.forcing.amplitude)[None, :] * np.sin(
+        sc.forcing.omega * t + sc.forcing.phase)[:, None]
+
+
 def _obs_keys(sc: Scenario, lay: core.OutputLayout) -> tuple:
     keys = [("t", lay.t), ("x", lay.x)]
     if sc.measurement.xdot:
