@@ -3,6 +3,8 @@
 - :class:`EpisodeLogger` and :class:`VectorEpisodeLogger` wrap an env (a native vector env with
   the ``NEXT_STEP`` autoreset) and write one file per episode and format as the episode runs.
 - :func:`read_episode` reads either format back into an :class:`Episode`.
+- A file that cannot be written (a full disk, ...) stops being written without stopping the
+  run: the logger's ``failures`` lists a :class:`LogFailure` per such file.
 - The ``delay-logs`` command line (:mod:`logging_tools.cli`): ``info``, ``verify``, ``convert``,
   ``view`` and ``recover``.
 
@@ -23,7 +25,16 @@ From a shell: ``delay-logs info FILE``, ``delay-logs view runs/*.rrd``, ``delay-
 """
 
 from .episode import Episode, read_episode
-from .errors import LoggingError
+from .errors import LoggingError, NotALogFileError
+from .failures import LogFailure
 from .wrappers import EpisodeLogger, VectorEpisodeLogger
 
-__all__ = ["Episode", "EpisodeLogger", "LoggingError", "VectorEpisodeLogger", "read_episode"]
+__all__ = [
+    "Episode",
+    "EpisodeLogger",
+    "LogFailure",
+    "LoggingError",
+    "NotALogFileError",
+    "VectorEpisodeLogger",
+    "read_episode",
+]

@@ -4,15 +4,20 @@
 
     delay-logs info FILE [--json]        steps, series, duration, metadata
     delay-logs verify FILE...            finished, readable, time strictly increasing (and
-                                         ``rerun rrd verify`` for .rrd files)
+                                         ``rerun rrd verify`` for .rrd files): every file, one
+                                         line each (``FILE: ok (...)`` or ``FILE: FAILED: why``)
     delay-logs convert FILE [-o OUT]     .mcap -> .rrd or .rrd -> .mcap
     delay-logs view FILE... [--web] [--dry-run] [--bind ADDRESS]
                                          open the files in the Rerun viewer; the web viewer when
                                          there is no display (``--dry-run`` prints the command)
-    delay-logs recover FILE [-o OUT]     finish what a killed process left (FILE.recovered.rrd)
+    delay-logs recover FILE [-o OUT]     finish what a killed process left, or read around the
+                                         damaged parts of a file, and say what was lost
+                                         (FILE.recovered.rrd)
 
-Exit codes: 0 success, 1 a file failed ``verify``, 2 bad input (missing file, not a log file,
-unwritable output) with one line on stderr that says what and where.
+Exit codes: 0 success; 1 a file failed ``verify`` (a missing file, or one that is not one of our
+logs, is a FAILED line too: ``verify`` always checks every file); 2 a bad command line, or bad
+input to the other commands (missing file, not a log file, unwritable output) with one line on
+stderr that says what and where.
 """
 
 from __future__ import annotations
@@ -50,7 +55,12 @@ def _parser() -> argparse.ArgumentParser:
     info = commands.add_parser("info", help="steps, series, duration and metadata of a log file")
     info.add_argument("file", type=Path)
     info.add_argument("--json", action="store_true", help="print one JSON object")
-    verify = commands.add_parser("verify", help="check that log files are finished and readable")
+    verify = commands.add_parser(
+        "verify",
+        help="check that log files are finished and readable",
+        description="Check every file, one line each: FILE: ok (...) or FILE: FAILED: why (a missing file, or "
+        "one that is not an episode log of ours, too). Exit code 0 when every file is ok, 1 when any failed.",
+    )
     verify.add_argument("files", type=Path, nargs="+")
     conversion = commands.add_parser("convert", help="convert .mcap <-> .rrd")
     conversion.add_argument("file", type=Path)
@@ -60,7 +70,12 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="serve the web viewer even with a display")
     view.add_argument("--dry-run", action="store_true", help="print the viewer command instead of running it")
     view.add_argument("--bind", metavar="ADDRESS", help="address the web viewer listens on (rerun's default: 0.0.0.0)")
-    recovery = commands.add_parser("recover", help="finish a file left by a killed process")
+    recovery = commands.add_parser(
+        "recover",
+        help="finish a file left by a killed process, or read around its damaged parts",
+        description="Write a finished copy of FILE beside it with every step that can be read: all that a killed "
+        "writer had flushed, and every chunk (MCAP) or message (.rrd) around a damaged one; say which steps were lost.",
+    )
     recovery.add_argument("file", type=Path)
     recovery.add_argument("-o", "--output", type=Path, help="output file (default: FILE.recovered.EXT)")
     return parser
@@ -110,36 +125,60 @@ def _info(arguments: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _verify_one(path: Path) -> str | None:
-    """None when ``path`` passes, else the reason it fails (bad input raises LoggingError)."""
-    file_format, columns = read_columns(path)
+def _verify_one(path: Path) -> tuple[str | None, str]:
+    """``(None, summary)`` when ``path`` passes, else ``(reason, "")``."""
+    try:
+        file_format, columns = read_columns(path)
+    except LoggingError as error:
+        return error.reason or str(error), ""
     if not columns.complete:
-        return "unfinished (its writer was killed?); `delay-logs recover` saves the complete steps"
+        return "unfinished (its writer was killed?); `delay-logs recover` saves the complete steps", ""
     time = columns.time
     if len(time) > 1 and not np.all(np.diff(time) > 0):
-        return "time is not strictly increasing"
-    if len(columns.steps) and not np.array_equal(columns.steps, np.arange(1, len(columns.steps) + 1)):
-        return "steps are not 1, 2, ..., n (steps missing)"
+        return "time is not strictly increasing", ""
+    end = columns.meta.get("end")
+    declared_lost = _declared_lost_steps(end) if isinstance(end, dict) else []
+    if len(columns.steps):
+        expected = np.arange(1, int(columns.steps[-1]) + 1)
+        for first, last in declared_lost:
+            expected = expected[(expected < first) | (expected > last)]
+        if not np.array_equal(columns.steps, expected):
+            return "steps are not 1, 2, ..., n (steps missing)", ""
     if file_format == "rrd":
         ok, message = verify_rrd(path)
         if not ok:
-            return f"rerun rrd verify: {message}"
+            return f"rerun rrd verify: {message}", ""
     else:
         problem = check_mcap_summary(path)
         if problem:
-            return problem
-    return None
+            return problem, ""
+    summary = f"{file_format}, {len(columns.steps)} steps"
+    if len(time):
+        summary += f", t = {time[0]:g}-{time[-1]:g} s"
+    if declared_lost:
+        runs = ", ".join(f"{first}-{last}" if first != last else f"{first}" for first, last in declared_lost)
+        summary += f", steps {runs} lost (recovered)"
+    return None, summary
+
+
+def _declared_lost_steps(end: dict) -> list[tuple[int, int]]:
+    """The ``lost_steps`` that a recovery wrote into the end record: [(first, last), ...]."""
+    runs = end.get("lost_steps") if end.get("closed_by") == "recovered" else None
+    if not isinstance(runs, list):
+        return []
+    return [(int(run[0]), int(run[1])) for run in runs if isinstance(run, list) and len(run) == 2]
 
 
 def _verify(arguments: argparse.Namespace) -> int:
+    """One line per file, each one checked whatever the others gave."""
     failed = False
     for path in arguments.files:
-        reason = _verify_one(path)
+        reason, summary = _verify_one(path)
         if reason is None:
-            print(f"ok {path}")
+            print(f"{path}: ok ({summary})")
         else:
             failed = True
-            print(f"FAILED {path}: {reason}")
+            print(f"{path}: FAILED: {reason}")
     return EXIT_VERIFY_FAILED if failed else EXIT_OK
 
 
@@ -172,11 +211,7 @@ def _view(arguments: argparse.Namespace) -> int:
 
 
 def _recover(arguments: argparse.Namespace) -> int:
-    destination, steps = recover(arguments.file, arguments.output)
-    if destination is None:
-        print(f"{arguments.file} is already finished ({steps} steps); nothing to recover")
-    else:
-        print(f"recovered {steps} steps from {arguments.file} into {destination}")
+    print(recover(arguments.file, arguments.output).message)
     return EXIT_OK
 
 

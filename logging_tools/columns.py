@@ -30,6 +30,11 @@ class RawColumns:
         Episode metadata.
     complete : bool
         Whether the file was finished by its writer.
+    damaged : tuple of DamagedPart
+        The parts that a salvaging read skipped (always empty otherwise: damage raises).
+    step_times : (numpy.ndarray, numpy.ndarray) or None
+        From a salvaging read: the steps (int64) and times of every step whose time was read,
+        also of steps that another series lost (so a report can say when they were).
     """
 
     steps: np.ndarray
@@ -37,6 +42,47 @@ class RawColumns:
     values: dict[str, np.ndarray]
     meta: dict[str, Any] = field(default_factory=dict)
     complete: bool = True
+    damaged: tuple[DamagedPart, ...] = ()
+    step_times: tuple[np.ndarray, np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class DamagedPart:
+    """A part of a log file that cannot be read (see ``delay-logs recover``).
+
+    Attributes
+    ----------
+    offset : int
+        Byte offset of the part in the file.
+    what : str
+        What it is: ``"chunk"`` (MCAP), ``"message"`` (``.rrd``), ``"record"``.
+    error : str
+        Why it cannot be read.
+    start_time, end_time : float or None
+        Simulation time of its first and last step, when the part says so (an MCAP chunk's
+        header does).
+    steps_within : (int, int) or None
+        Steps that its own steps lie within, from the readable parts around it (``.rrd``).
+    time_within : (float, float) or None
+        Simulation times that its own steps lie strictly between, from the parts around it
+        (an MCAP record whose header is damaged).
+    to_end : bool
+        Nothing after it could be read: the rest of the file is lost.
+    """
+
+    offset: int
+    what: str
+    error: str
+    start_time: float | None = None
+    end_time: float | None = None
+    steps_within: tuple[int, int] | None = None
+    time_within: tuple[float, float] | None = None
+    to_end: bool = False
+
+    @property
+    def place(self) -> str:
+        """``damaged chunk at byte 123456``."""
+        return f"damaged {self.what} at byte {self.offset}"
 
 
 def align_series(

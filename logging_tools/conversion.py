@@ -1,4 +1,5 @@
-"""Writing an episode that was read back: format conversion and recovery of unfinished files.
+"""Writing an episode that was read back: format conversion, and recovery of unfinished or
+damaged files.
 
 Both go through the readers and the same writers the loggers use, so a converted or recovered
 file has the standard layout (series, metadata, blueprint, attachment) of its format.
@@ -19,6 +20,7 @@ from .episode import read_columns
 from .files import EXTENSIONS
 from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
 from .rerun_adapter import RrdEpisodeWriter
+from .salvage import Recovery, declared_steps, lost_steps
 from .series import TIME_SERIES, SeriesSpec, default_labels, layout_from_json
 
 #: Steps per written block when rewriting a file.
@@ -59,9 +61,11 @@ def write_columns(columns: RawColumns, destination: Path, file_format: str, meta
     end = dict(meta.get("end") or {})
     try:
         if file_format == "rrd":
-            os.close(descriptor)
             recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, destination.resolve().as_uri()))
-            writer: Any = RrdEpisodeWriter(destination, recording_id=recording_id, recording_name=destination.stem)
+            stream = os.fdopen(descriptor, "wb", buffering=0)
+            writer: Any = RrdEpisodeWriter(
+                destination, recording_id=recording_id, recording_name=destination.stem, stream=stream
+            )
         else:
             writer = McapEpisodeWriter(os.fdopen(descriptor, "wb"), destination, capacity=BLOCK_STEPS)
         writer.begin(layout, meta)
@@ -79,7 +83,8 @@ def write_columns(columns: RawColumns, destination: Path, file_format: str, meta
         raise
     except Exception as error:
         destination.unlink(missing_ok=True)
-        raise LoggingError(f"cannot write {destination}: {error}") from error
+        text = error.strerror if isinstance(error, OSError) and error.strerror else error
+        raise LoggingError(f"cannot write {destination}: {text}") from error
 
 
 def convert(source: Path, destination: Path | None = None) -> tuple[Path, int]:
@@ -115,28 +120,42 @@ def recovered_path(source: Path) -> Path:
     return source.with_name(f"{source.stem}.recovered{source.suffix}")
 
 
-def recover(source: Path, destination: Path | None = None) -> tuple[Path | None, int]:
-    """Turn a file left by a killed writer into a finished file beside it.
+def recover(source: Path, destination: Path | None = None) -> Recovery:
+    """Turn a file left by a killed writer, or a damaged one, into a finished file beside it.
 
-    Every step that reached the file whole (everything up to the writer's last flush) is kept.
+    Every step that reached the file whole (everything up to the writer's last flush) is kept,
+    and every step around a damaged part: an MCAP chunk that fails to decode is skipped and the
+    chunks after it are read; an ``.rrd`` message that rerun cannot decode is left out, and
+    after a damaged message header reading goes on at the next whole message (in a finished
+    file; an unfinished one ends there). What was lost, steps and simulation time, is in the
+    result and in the new file's ``end`` record (``lost_steps``, ``steps_logged``).
 
     Returns
     -------
-    (pathlib.Path or None, int)
-        The finished file (None when ``source`` was already finished) and its number of steps.
+    Recovery
+        The pair ``(destination, steps)``: the finished file (None when ``source`` was finished
+        and whole) and its number of steps; its attributes say what was lost and its
+        ``message`` says it in one line.
     """
-    source_format, columns = read_columns(source)
-    if columns.complete:
-        return None, len(columns.steps)
+    source = Path(source)
+    source_format, columns = read_columns(source, salvage=True)
+    lost, other_damage = lost_steps(columns)
+    total = declared_steps(columns)
+    steps = int(len(columns.steps))
+    if columns.complete and not columns.damaged and not lost:
+        return Recovery(None, steps, source=source)
     meta = dict(columns.meta)
     meta["end"] = {
-        "steps": int(len(columns.steps)),
+        "steps": steps,
         "final_time": float(columns.time[-1]) if len(columns.time) else None,
         "closed_by": "recovered",
         "recovered_from": source.name,
     }
+    if lost:
+        meta["end"]["lost_steps"] = [[run.first, run.last] for run in lost]
+        meta["end"]["steps_logged"] = max(total or 0, lost[-1].last, int(columns.steps[-1]) if steps else 0)
     if "reward" in columns.values:
         meta["end"]["return"] = float(np.nansum(columns.values["reward"]))
     destination = destination or recovered_path(source)
     write_columns(columns, destination, source_format, meta)
-    return destination, len(columns.steps)
+    return Recovery(destination, steps, source=source, total_steps=total, lost=lost, other_damage=other_damage)

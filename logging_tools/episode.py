@@ -3,11 +3,26 @@
 The format is recognised from the file's first bytes, not its name. A file that its writer never
 finished (a killed process) is refused unless ``allow_incomplete=True``; ``delay-logs recover``
 turns it into a finished file.
+
+What makes a file one of ours (anything else of either format is refused with
+:class:`~logging_tools.errors.NotALogFileError`, ``not an episode log of this project (it holds
+topics: /foo)``):
+
+- an MCAP file holds the ``delay_id.episode`` metadata record or a channel of the
+  ``delay_id.Series`` schema (what :class:`~logging_tools.EpisodeLogger` writes first, at the
+  first step), or holds no channel at all and its header names our writer (library
+  ``delay-id logging_tools``: an episode whose process died before its first step);
+- an ``.rrd`` file holds the ``/meta`` entity with the ``episode_json`` component, or what
+  ``rerun mcap convert`` makes of one of our MCAP files (``delay_id.Series:message`` columns, or
+  the ``delay_id.episode`` record), or holds nothing but ``Scalars`` series on the ``step``
+  timeline (and rerun's own ``/__...`` entities) and its recording's application id is
+  ``delay_id`` (an episode whose metadata did not reach the file).
 """
 
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .columns import RawColumns
-from .errors import IncompleteLogError, LogFileNotFoundError, LoggingError, NotALogFileError
+from .errors import IncompleteLogError, LogFileNotFoundError, LoggingError, NotALogFileError, file_error
 from .mcap_format import MCAP_MAGIC, read_mcap_columns
 from .rerun_adapter import RRD_MAGIC, read_rrd_columns
 from .series import layout_from_json
@@ -68,31 +83,61 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     """
     file_path = Path(path)
     if not file_path.exists():
-        raise LogFileNotFoundError(f"no such file: {file_path}")
+        raise file_error(LogFileNotFoundError, file_path, "no such file", f"no such file: {file_path}")
     if file_path.is_dir():
-        raise NotALogFileError(f"{file_path} is a directory, not a log file")
+        reason = "a directory, not a log file"
+        raise file_error(NotALogFileError, file_path, reason, f"{file_path} is {reason}")
     try:
         with open(file_path, "rb") as stream:
             head = stream.read(len(MCAP_MAGIC))
     except OSError as error:
-        raise LoggingError(f"cannot read {file_path}: {error.strerror or error}") from error
+        text = error.strerror or str(error)
+        raise file_error(LoggingError, file_path, f"cannot be read: {text}", f"cannot read {file_path}: {text}") from error
     if not head:
-        raise NotALogFileError(f"{file_path} is empty (its writer stopped before writing anything)")
+        reason = "empty (its writer stopped before writing anything)"
+        raise file_error(NotALogFileError, file_path, reason, f"{file_path} is {reason}")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if head.startswith(RRD_MAGIC):
         return "rrd"
-    raise NotALogFileError(f"{file_path} is not an .rrd or .mcap log file")
+    reason = "not an .rrd or .mcap log file"
+    raise file_error(NotALogFileError, file_path, reason, f"{file_path} is {reason}")
 
 
-def read_columns(path: str | os.PathLike[str]) -> tuple[str, RawColumns]:
-    """The format and the flattened columns of a log file (finished or not)."""
+def read_columns(path: str | os.PathLike[str], *, salvage: bool = False) -> tuple[str, RawColumns]:
+    """The format and the flattened columns of a log file (finished or not).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    salvage : bool, default False
+        Read around damaged parts instead of raising (what was skipped is in
+        ``RawColumns.damaged``); for ``delay-logs recover``.
+
+    Raises
+    ------
+    LogFileNotFoundError, NotALogFileError
+        For a missing file, one that cannot be decoded, or one that is not one of ours.
+    """
     file_format = detect_format(path)
     reader = read_mcap_columns if file_format == "mcap" else read_rrd_columns
     try:
-        return file_format, reader(Path(path))
-    except (ValueError, RuntimeError, OSError, KeyError) as error:
-        raise NotALogFileError(f"{path} cannot be decoded as an episode log: {error}") from error
+        columns = reader(Path(path), salvage=salvage)
+    except LoggingError:
+        raise
+    except (ValueError, RuntimeError, OSError, KeyError, struct.error) as error:
+        reason = f"cannot be decoded as an episode log: {error}"
+        raise file_error(NotALogFileError, path, reason) from error
+    end = columns.meta.get("end")
+    declared = end.get("steps") if isinstance(end, dict) else None
+    if not salvage and columns.complete and isinstance(declared, int) and declared != len(columns.steps):
+        # A part that the reader skipped without noticing (an MCAP record of unknown kind, ...).
+        reason = (
+            f"cannot be decoded as an episode log: its end record says {declared} steps, {len(columns.steps)} "
+            "were read (a damaged part?); `delay-logs recover` reads around it"
+        )
+        raise file_error(NotALogFileError, path, reason)
+    return file_format, columns
 
 
 def episode_from_columns(columns: RawColumns, path: Path | None = None) -> Episode:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import struct
 import threading
 import zlib
@@ -65,7 +66,9 @@ from mcap.records import (
     SummaryOffset,
 )
 
-from .columns import RawColumns, align_series, seconds_to_nanoseconds
+from .columns import DamagedPart, RawColumns, align_series, seconds_to_nanoseconds
+from .errors import foreign_file_error
+from .salvage import next_mcap_chunk
 from .series import TIME_SERIES, SeriesSpec
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -498,6 +501,19 @@ class McapEpisodeWriter:
     def wait(self) -> None:
         """Nothing to wait for: :meth:`write_block` returns once its chunk is in the file."""
 
+    def abort(self) -> None:
+        """Stop writing after a failed write: close the file as it is, raising nothing for it.
+
+        What reached the file stays: every whole chunk can be read back (``delay-logs recover``).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._stream.close()
+        except OSError:
+            pass
+
     def finish(self) -> None:
         """Write the data end, the summary and the footer; close the file. Idempotent."""
         if self._closed:
@@ -593,8 +609,15 @@ def _regular_chunk_payloads(records: memoryview) -> list[tuple[int, np.ndarray]]
     ]
 
 
-def read_mcap_columns(path: Path) -> RawColumns:
+def read_mcap_columns(path: Path, *, salvage: bool = False) -> RawColumns:
     """Read an episode MCAP file, finished or not.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+    salvage : bool, default False
+        Skip a chunk that fails to decode (and, in a finished file, a damaged record header, up
+        to the next chunk) instead of raising; every part skipped is in ``damaged``.
 
     Returns
     -------
@@ -605,7 +628,9 @@ def read_mcap_columns(path: Path) -> RawColumns:
     Raises
     ------
     ValueError
-        When the file is not MCAP or a record is malformed.
+        When the file is not MCAP or a record is malformed (without ``salvage``).
+    NotALogFileError
+        When the file is MCAP but not one of our logs (see :mod:`logging_tools.episode`).
     """
     data = memoryview(Path(path).read_bytes())
     if bytes(data[: len(MCAP_MAGIC)]) != MCAP_MAGIC:
@@ -613,9 +638,13 @@ def read_mcap_columns(path: Path) -> RawColumns:
     schemas: dict[int, tuple[str, str, bytes]] = {}
     channels: dict[int, _ChannelMessages] = {}
     metadata: dict[str, dict[str, str]] = {}
+    library: list[str] = []
+    damaged: list[DamagedPart] = []
     complete = False
     offset = len(MCAP_MAGIC)
     size = len(data)
+    # A finished file ends with the magic: a record running past its end is damage, not a cut.
+    ends_with_magic = size >= 2 * len(MCAP_MAGIC) and bytes(data[-len(MCAP_MAGIC) :]) == MCAP_MAGIC
     decompressor = zstandard.ZstdDecompressor()
 
     def handle(opcode: int, body: memoryview) -> None:
@@ -651,68 +680,86 @@ def read_mcap_columns(path: Path) -> RawColumns:
                 values[key] = bytes(body[position + 4 : position + 4 + value_length]).decode()
                 position += 4 + value_length
             metadata[name] = values
+        elif opcode == Opcode.HEADER:
+            (profile_length,) = struct.unpack_from("<I", body, 0)
+            position = 4 + profile_length
+            (library_length,) = struct.unpack_from("<I", body, position)
+            library.append(bytes(body[position + 4 : position + 4 + library_length]).decode())
 
+    def handle_chunk(chunk_offset: int, body: memoryview) -> None:
+        """Hand every message of a chunk to its channel; nothing at all if the chunk is damaged."""
+        records = _chunk_records(chunk_offset, body, decompressor)
+        regular = _regular_chunk_payloads(records)
+        if regular is not None:
+            for channel_id, block in regular:
+                if channel_id in channels:
+                    channels[channel_id].blocks.append(block)
+            return
+        found: list[tuple[_ChannelMessages, memoryview]] = []
+        inner = 0
+        while inner + _RECORD_HEADER.size <= len(records):
+            inner_opcode, inner_length = _RECORD_HEADER.unpack_from(records, inner)
+            inner_body = inner + _RECORD_HEADER.size
+            if inner_opcode == Opcode.MESSAGE:
+                (channel_id,) = struct.unpack_from("<H", records, inner_body)
+                channel = channels.get(channel_id)
+                if channel is not None:
+                    found.append((channel, records[inner_body + _MESSAGE_FIXED_LENGTH : inner_body + inner_length]))
+            else:
+                handle(inner_opcode, records[inner_body : inner_body + inner_length])
+            inner = inner_body + inner_length
+        for channel, payload in found:
+            channel.blocks.append(payload)
+
+    last_chunk_end = -math.inf  # time of the last step of the chunks passed so far
     while offset + _RECORD_HEADER.size <= size:
         opcode, length = _RECORD_HEADER.unpack_from(data, offset)
         body_start = offset + _RECORD_HEADER.size
-        if body_start + length > size:
-            break  # cut off by a killed writer
-        body = data[body_start : body_start + length]
-        offset = body_start + length
-        if opcode == Opcode.DATA_END:
-            complete = bytes(data[-len(MCAP_MAGIC) :]) == MCAP_MAGIC
+        unknown = salvage and opcode not in _OUR_OPCODES
+        if unknown or body_start + length > size:
+            # Past the end of an unfinished file: cut off by a killed writer. Anything else is a
+            # damaged record header: go on at the next chunk that reads as one.
+            if unknown or (salvage and ends_with_magic):
+                resume = next_mcap_chunk(data, offset + 1)
+                next_start = math.inf
+                if resume is not None:
+                    next_start = _CHUNK_HEADER.unpack_from(data, resume + _RECORD_HEADER.size)[0] / 1e9
+                within = (last_chunk_end, next_start)
+                damaged.append(
+                    DamagedPart(offset, "record", "its header is damaged", time_within=within, to_end=resume is None)
+                )
+                if resume is not None:
+                    offset = resume
+                    continue
             break
-        if opcode == Opcode.CHUNK:
-            _, _, uncompressed_size, crc = _CHUNK_HEADER.unpack_from(body, 0)
-            position = _CHUNK_HEADER.size
-            (compression_length,) = struct.unpack_from("<I", body, position)
-            position += 4
-            compression = bytes(body[position : position + compression_length]).decode()
-            position += compression_length
-            (records_length,) = struct.unpack_from("<Q", body, position)
-            position += 8
-            compressed = body[position : position + records_length]
-            if compression == "zstd":
-                try:
-                    records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
-                except zstandard.ZstdError as error:  # a damaged frame, or its checksum fails
-                    raise ValueError(f"chunk at byte {body_start - _RECORD_HEADER.size} is damaged: {error}") from None
-            elif compression == "":
-                records = compressed
-            elif compression == "lz4":
-                import lz4.frame
-
-                records = memoryview(lz4.frame.decompress(bytes(compressed)))
+        body = data[body_start : body_start + length]
+        record_offset, offset = offset, body_start + length
+        if opcode == Opcode.DATA_END:
+            complete = ends_with_magic
+            break
+        try:
+            if opcode == Opcode.CHUNK:
+                if length >= _CHUNK_HEADER.size:
+                    last_chunk_end = max(last_chunk_end, _CHUNK_HEADER.unpack_from(body, 0)[1] / 1e9)
+                handle_chunk(record_offset, body)
+            elif opcode == Opcode.MESSAGE:
+                (channel_id,) = struct.unpack_from("<H", body, 0)
+                channel = channels.get(channel_id)
+                if channel is not None:
+                    channel.blocks.append(body[_MESSAGE_FIXED_LENGTH:])
             else:
-                raise ValueError(f"unsupported chunk compression {compression!r}")
-            if crc and zlib.crc32(records) != crc:
-                raise ValueError(f"chunk at byte {body_start - _RECORD_HEADER.size} fails its CRC check")
-            regular = _regular_chunk_payloads(records)
-            if regular is not None:
-                for channel_id, block in regular:
-                    if channel_id in channels:
-                        channels[channel_id].blocks.append(block)
-                continue
-            inner = 0
-            while inner + _RECORD_HEADER.size <= len(records):
-                inner_opcode, inner_length = _RECORD_HEADER.unpack_from(records, inner)
-                inner_body = inner + _RECORD_HEADER.size
-                if inner_opcode == Opcode.MESSAGE:
-                    (channel_id,) = struct.unpack_from("<H", records, inner_body)
-                    channel = channels.get(channel_id)
-                    if channel is not None:
-                        channel.blocks.append(records[inner_body + _MESSAGE_FIXED_LENGTH : inner_body + inner_length])
-                else:
-                    handle(inner_opcode, records[inner_body : inner_body + inner_length])
-                inner = inner_body + inner_length
-        elif opcode == Opcode.MESSAGE:
-            (channel_id,) = struct.unpack_from("<H", body, 0)
-            channel = channels.get(channel_id)
-            if channel is not None:
-                channel.blocks.append(body[_MESSAGE_FIXED_LENGTH:])
-        else:
-            handle(opcode, body)
+                handle(opcode, body)
+        except (ValueError, struct.error) as error:  # UnicodeDecodeError is a ValueError
+            if not salvage:
+                raise ValueError(str(error)) from None
+            what = "chunk" if opcode == Opcode.CHUNK else "record"
+            start_time = end_time = None
+            if opcode == Opcode.CHUNK and length >= _CHUNK_HEADER.size:
+                start_time, end_time = (value / 1e9 for value in _CHUNK_HEADER.unpack_from(body, 0)[:2])
+            damaged.append(DamagedPart(record_offset, what, _damage_text(error), start_time, end_time))
 
+    if not _is_our_mcap(schemas, channels, metadata, library):
+        raise foreign_file_error(path, "topics", sorted({channel.topic for channel in channels.values()}))
     per_series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     time_parts: tuple[np.ndarray, np.ndarray] | None = None
     for channel in channels.values():
@@ -729,8 +776,90 @@ def read_mcap_columns(path: Path) -> RawColumns:
     time_values = values.pop(TIME_SERIES, None)
     time = time_values[:, 0] if time_values is not None else steps.astype(np.float64)
     return RawColumns(
-        steps=steps, time=time, values=values, meta=meta_from_metadata_records(metadata), complete=complete
+        steps=steps,
+        time=time,
+        values=values,
+        meta=meta_from_metadata_records(metadata),
+        complete=complete,
+        damaged=tuple(damaged),
     )
+
+
+#: Opcodes of the records our writer writes (a salvaging read takes any other as damage).
+_OUR_OPCODES = frozenset(
+    {
+        Opcode.HEADER,
+        Opcode.SCHEMA,
+        Opcode.CHANNEL,
+        Opcode.MESSAGE,
+        Opcode.CHUNK,
+        Opcode.MESSAGE_INDEX,
+        Opcode.CHUNK_INDEX,
+        Opcode.ATTACHMENT,
+        Opcode.ATTACHMENT_INDEX,
+        Opcode.STATISTICS,
+        Opcode.METADATA,
+        Opcode.METADATA_INDEX,
+        Opcode.SUMMARY_OFFSET,
+        Opcode.DATA_END,
+        Opcode.FOOTER,
+    }
+)
+
+
+def _chunk_records(chunk_offset: int, body: memoryview, decompressor: Any) -> memoryview:
+    """The records of a chunk, decompressed and checked.
+
+    Raises
+    ------
+    ValueError
+        For a damaged chunk (its zstd frame, its checksum or its CRC fails), naming its offset.
+    """
+    _, _, uncompressed_size, crc = _CHUNK_HEADER.unpack_from(body, 0)
+    position = _CHUNK_HEADER.size
+    (compression_length,) = struct.unpack_from("<I", body, position)
+    position += 4
+    compression = bytes(body[position : position + compression_length]).decode()
+    position += compression_length
+    (records_length,) = struct.unpack_from("<Q", body, position)
+    position += 8
+    compressed = body[position : position + records_length]
+    if compression == "zstd":
+        try:
+            records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
+        except zstandard.ZstdError as error:  # a damaged frame, or its checksum fails
+            raise ValueError(f"chunk at byte {chunk_offset} is damaged: {error}") from None
+    elif compression == "":
+        records = compressed
+    elif compression == "lz4":
+        import lz4.frame
+
+        records = memoryview(lz4.frame.decompress(bytes(compressed)))
+    else:
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+    if crc and zlib.crc32(records) != crc:
+        raise ValueError(f"chunk at byte {chunk_offset} fails its CRC check")
+    return records
+
+
+def _damage_text(error: Exception) -> str:
+    """Why a part is damaged, without the "chunk at byte N is damaged" the report says anyway."""
+    text = str(error)
+    return text.split(" is damaged: ", 1)[-1] if " is damaged: " in text else text
+
+
+def _is_our_mcap(
+    schemas: Mapping[int, tuple[str, str, bytes]],
+    channels: Mapping[int, _ChannelMessages],
+    metadata: Mapping[str, Any],
+    library: Sequence[str],
+) -> bool:
+    """Whether what was read is one of our logs (see :mod:`logging_tools.episode`)."""
+    if EPISODE_METADATA in metadata:
+        return True
+    if any(schemas.get(channel.schema_id, ("",))[0] == SCHEMA_NAME for channel in channels.values()):
+        return True
+    return not channels and LIBRARY in library
 
 
 def _decode_series(

@@ -22,6 +22,8 @@ Layout of an episode ``.rrd``:
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import functools
 import json
 import os
@@ -32,9 +34,9 @@ import tempfile
 import threading
 import warnings
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import pyarrow as pa
@@ -42,8 +44,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from .columns import RawColumns, align_series, seconds_to_nanoseconds
-from .mcap_format import meta_from_metadata_records
+from .columns import DamagedPart, RawColumns, align_series, seconds_to_nanoseconds
+from .errors import foreign_file_error
+from .mcap_format import EPISODE_METADATA, meta_from_metadata_records
+from .piped_file import SUPPORTED as PIPES_SUPPORTED
+from .piped_file import PipedFile
+from .salvage import rrd_messages, series_gap
 from .series import TIME_SERIES, SeriesSpec
 
 APPLICATION_ID = "delay_id"
@@ -61,6 +67,10 @@ RRD_MAGIC = b"RRF2"
 _RRD_FILE_HEADER_LENGTH = 12
 _RRD_MESSAGE_HEADER = struct.Struct("<QQ")  # (kind, payload length)
 _RRD_KIND_END = 0
+_RRD_KINDS = (0, 1, 2, 3)  # end, store info, arrow message, blueprint activation
+#: A finished file ends with rerun's trailer: "RRF2FOOT" and a u32 version, the last 12 bytes.
+_RRD_TRAILER_MAGIC = b"RRF2FOOT"
+_RRD_TRAILER_TAIL = 12
 
 #: Colour of every ``info/truth`` line, so that an estimate (in colour) stands out against it.
 TRUTH_COLOR = (200, 200, 200)
@@ -307,10 +317,19 @@ class RrdEpisodeWriter:
         Rerun recording id (derived from the file's path: stable, and unique per file).
     recording_name : str
         Name shown in the viewer's recording list.
+    stream : binary file object, optional
+        ``path`` opened for writing. Rerun's file sink then writes into a pipe and the bytes
+        reach the file through this stream (see :mod:`logging_tools.piped_file`), so that a
+        failed write raises an ``OSError`` here (from :meth:`wait` or :meth:`finish`) instead of
+        being logged by rerun. Without it (or where pipes cannot be opened by path) rerun opens
+        ``path`` itself.
     """
 
-    def __init__(self, path: Path, *, recording_id: str, recording_name: str) -> None:
+    def __init__(
+        self, path: Path, *, recording_id: str, recording_name: str, stream: IO[bytes] | None = None
+    ) -> None:
         self.path = Path(path)
+        self._piped: PipedFile | None = None
         self._recording = rr.RecordingStream(
             APPLICATION_ID,
             recording_id=recording_id,
@@ -319,11 +338,25 @@ class RrdEpisodeWriter:
             send_properties=False,  # the default properties carry a wall-clock start time
             batcher_config=rr.ChunkBatcherConfig.NEVER(),  # our columns are already batched
         )
-        self._recording.save(str(self.path))
+        if stream is not None and PIPES_SUPPORTED:
+            self._piped = PipedFile(stream, name=f"rrd-file {self.path.name}")
+            try:
+                self._recording.save(self._piped.writer_path)
+            finally:
+                self._piped.writer_opened()
+        else:
+            if stream is not None:
+                stream.close()
+            self._recording.save(str(self.path))
         self._recording.send_recording_name(recording_name)
         self._closed = False
         self._send_time = True
         _RecordingThreads.opened()
+
+    def _raise_write_error(self) -> None:
+        """Raise the error of a failed write to the file, if there was one."""
+        if self._piped is not None and self._piped.error is not None:
+            raise self._piped.error
 
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
@@ -367,6 +400,7 @@ class RrdEpisodeWriter:
         nanoseconds : numpy.ndarray of int64, shape (k,), optional
             ``seconds_to_nanoseconds(time)``, when the caller has it already.
         """
+        self._raise_write_error()  # stop sending once the file cannot take more
         if nanoseconds is None:
             nanoseconds = seconds_to_nanoseconds(time)
         sim_time = _DurationColumn(SIM_TIME_TIMELINE, nanoseconds)
@@ -385,11 +419,27 @@ class RrdEpisodeWriter:
                 self._recording.send_columns(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
 
     def wait(self) -> None:
-        """Block until everything sent so far is written to the file."""
+        """Block until everything sent so far is written to the file.
+
+        Raises
+        ------
+        OSError
+            When a write to the file failed (then nothing more is written to it).
+        """
+        self._raise_write_error()
         self._recording.flush()
+        if self._piped is not None:
+            self._piped.drain()
+            self._raise_write_error()
 
     def finish(self) -> None:
-        """Flush everything and close the file (writes Rerun's footer). Idempotent."""
+        """Flush everything and close the file (writes Rerun's footer). Idempotent.
+
+        Raises
+        ------
+        OSError
+            When a write to the file failed (the file holds what was written before).
+        """
         if self._closed:
             return
         self._closed = True
@@ -398,6 +448,16 @@ class RrdEpisodeWriter:
         finally:
             self._recording = None  # the last reference: lets the sweep free its threads
             _RecordingThreads.finished()
+            if self._piped is not None:
+                self._piped.close()
+        self._raise_write_error()
+
+    def abort(self) -> None:
+        """Stop writing after a failed write: close the file as it is, raising nothing for it."""
+        try:
+            self.finish()
+        except OSError:
+            pass
 
 
 def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rrb.Blueprint:
@@ -479,35 +539,34 @@ def metadata_markdown(meta: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def read_rrd_columns(path: Path) -> RawColumns:
+def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
     """Read an episode ``.rrd``: our own layout, or ``rerun mcap convert``'s of our MCAP files.
 
     Parameters
     ----------
     path : pathlib.Path
         The file; a file without a footer (unfinished) is read too, with ``complete=False``.
+    salvage : bool, default False
+        Read every message that decodes, skipping those that do not (and, in a finished file,
+        a damaged message header, up to the next message); what was skipped is in ``damaged``.
 
     Raises
     ------
     RuntimeError
-        When rerun cannot decode the file.
+        When rerun cannot decode the file (without ``salvage``).
+    NotALogFileError
+        When the file is an ``.rrd`` but not one of our logs (see :mod:`logging_tools.episode`).
     """
-    prefix_length, complete = _scan_frames(path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "RRD file has no footer" for unfinished files
-        if complete or prefix_length == os.path.getsize(path):
-            chunks = list(RrdReader(path).stream())
-        else:
-            # Cut inside a message by a killed writer: read the whole messages only.
-            with tempfile.TemporaryDirectory() as directory:
-                prefix_path = Path(directory) / "prefix.rrd"
-                with open(path, "rb") as source, open(prefix_path, "wb") as target:
-                    target.write(source.read(prefix_length))
-                chunks = list(RrdReader(prefix_path).stream())
+    damaged: tuple[DamagedPart, ...] = ()
+    if salvage:
+        chunks, complete, damaged, application_id = _salvaged_chunks(path)
+    else:
+        chunks, complete, readable_length = _read_chunks(path)
     per_series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     converted_time: list[tuple[np.ndarray, np.ndarray]] = []
     latest_meta: tuple[bytes, str] | None = None
     mcap_metadata: dict[str, tuple[bytes, dict[str, str]]] = {}
+    foreign_entities: set[str] = set()
     for chunk in chunks:
         batch = chunk.to_record_batch()
         names = batch.schema.names
@@ -523,6 +582,8 @@ def read_rrd_columns(path: Path) -> RawColumns:
                     for row_id, value in zip(row_ids, batch.column(name).to_pylist()):
                         if value and (name not in mcap_metadata or row_id > mcap_metadata[name][0]):
                             mcap_metadata[name] = (row_id, {pair["first"]: pair["second"] for pair in value[0]})
+            elif not entity.startswith("/__") and not _is_series_styling(names):
+                foreign_entities.add(entity)
             continue
         series_name = entity.lstrip("/")
         if SCALARS_COMPONENT in names and STEP_TIMELINE in names:
@@ -539,23 +600,181 @@ def read_rrd_columns(path: Path) -> RawColumns:
             width = flat.size // max(len(steps), 1) if len(steps) else 0
             per_series.setdefault(series_name, []).append((steps, flat.reshape(len(steps), width)))
             converted_time.append((steps, times.reshape(-1, 1)))
+        elif not entity.startswith("/__"):
+            foreign_entities.add(entity)
+    if not (latest_meta is not None or converted_time or EPISODE_METADATA in mcap_metadata):
+        # Not said by the content: ours only with nothing foreign in it, under our application id.
+        if not salvage:
+            application_id = _application_id(path, readable_length)
+        if foreign_entities or application_id != APPLICATION_ID:
+            raise foreign_file_error(path, "entities", sorted(foreign_entities | {"/" + name for name in per_series}))
     if converted_time:
         per_series[TIME_SERIES] = converted_time
     merged = {
         name: (np.concatenate([s for s, _ in parts]), np.concatenate([v for _, v in parts]))
         for name, parts in per_series.items()
     }
-    steps, values = align_series(merged)
+    if not salvage:
+        # rerun's reader skips a message it cannot read without a word (rerun-sdk 0.41).
+        gap = series_gap({name: steps for name, (steps, _) in merged.items()})
+        if gap is not None:
+            name, first, last = gap
+            raise ValueError(f"/{name} lacks steps {first}-{last} that other series have (a damaged message)")
     meta: dict[str, Any] = {}
     if latest_meta is not None:
         meta = json.loads(latest_meta[1])
     else:
         meta = meta_from_metadata_records({name: record for name, (_, record) in mcap_metadata.items()})
+    time_name = TIME_SERIES if TIME_SERIES in merged else "obs/t"
+    step_times = None
+    if salvage and time_name in merged:
+        step_times = (merged[time_name][0], merged[time_name][1][:, 0])
+    steps, values = align_series(merged)
     time_values = values.pop(TIME_SERIES, None)
     if time_values is None and meta.get("time_source") == "obs/t" and "obs/t" in values:
         time_values = values["obs/t"]
     time = time_values[:, 0].copy() if time_values is not None else steps.astype(np.float64)
-    return RawColumns(steps=steps, time=time, values=values, meta=meta, complete=complete)
+    return RawColumns(
+        steps=steps, time=time, values=values, meta=meta, complete=complete, damaged=damaged, step_times=step_times
+    )
+
+
+@contextlib.contextmanager
+def _without_file_name() -> Iterator[None]:
+    """Drop rerun's "Failed to read RRD file at PATH: " from its errors (the caller names it)."""
+    try:
+        yield
+    except RuntimeError as error:
+        text = str(error)
+        raise RuntimeError(text.split(": ", 1)[1] if text.startswith("Failed to read RRD file at ") else text) from None
+
+
+def _is_series_styling(component_names: Sequence[str]) -> bool:
+    """Whether a static chunk is the ``SeriesLines`` styling that goes with a series."""
+    return any(name.startswith("SeriesLines:") for name in component_names)
+
+
+def _read_chunks(path: Path) -> tuple[list[Any], bool, int]:
+    """Every chunk of the file's recording, whether the file was finished, and the length of
+    the leading part made of whole messages (what was read).
+
+    Raises
+    ------
+    ValueError
+        For a message header that makes no sense (see :func:`_scan_frames`).
+    RuntimeError
+        When rerun cannot decode a message.
+    """
+    prefix_length, complete, damaged_at = _scan_frames(path)
+    if damaged_at is not None:
+        raise ValueError(f"message at byte {damaged_at} is damaged (its header makes no sense)")
+    with warnings.catch_warnings(), _without_file_name():
+        warnings.simplefilter("ignore")  # "RRD file has no footer" for unfinished files
+        if complete or prefix_length == os.path.getsize(path):
+            return list(RrdReader(path).stream()), complete, prefix_length
+        # Cut inside a message by a killed writer: read the whole messages only.
+        with tempfile.TemporaryDirectory() as directory:
+            prefix_path = Path(directory) / "prefix.rrd"
+            with open(path, "rb") as source, open(prefix_path, "wb") as target:
+                target.write(source.read(prefix_length))
+            return list(RrdReader(prefix_path).stream()), complete, prefix_length
+
+
+def _application_id(path: Path, length: int | None = None) -> str | None:
+    """The application id of the file's first recording (in its first ``length`` bytes), None
+    when it has none."""
+    with tempfile.TemporaryDirectory() as directory:
+        if length is not None and length != os.path.getsize(path):
+            prefix_path = Path(directory) / "prefix.rrd"
+            with open(path, "rb") as source:
+                prefix_path.write_bytes(source.read(length))
+            path = prefix_path
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                recordings = RrdReader(path).recordings()
+        except (RuntimeError, ValueError):
+            return None
+    return recordings[0].application_id if recordings else None
+
+
+def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ...], str | None]:
+    """Every chunk of the recording that can be read, whether the file was finished, the
+    damaged parts skipped and the recording's application id.
+
+    The whole messages (see :func:`logging_tools.salvage.rrd_messages`) are read at once; when
+    that fails, or a series lost steps that others have, each message is read on its own and
+    those that rerun cannot decode are left out.
+    """
+    data = Path(path).read_bytes()
+    messages, complete, damaged = rrd_messages(data)
+    header = data[:_RRD_FILE_HEADER_LENGTH]
+    # Every message needs the store infos (kind 1) before it to be read alone.
+    store_infos = b"".join(
+        data[offset : offset + _RRD_MESSAGE_HEADER.size + length] for offset, kind, length in messages if kind == 1
+    )
+    with tempfile.TemporaryDirectory() as directory:
+        part_path = Path(directory) / "part.rrd"
+
+        def read(body: bytes) -> list[Any]:
+            part_path.write_bytes(header + body)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "RRD file has no footer"
+                return list(RrdReader(part_path).stream())
+
+        whole = b"".join(data[offset : offset + _RRD_MESSAGE_HEADER.size + length] for offset, _, length in messages)
+        part_path.write_bytes(header + store_infos)
+        application_id = _application_id(part_path)  # read alone, as the messages will be
+        try:
+            chunks = read(whole)
+        except (RuntimeError, ValueError):
+            chunks = None
+        if chunks is not None and not damaged and _series_agree(chunks):
+            return chunks, complete, (), application_id
+        chunks = []
+        readable: list[tuple[int, tuple[int, int]]] = []  # (offset, first and last step) of data messages
+        unreadable: list[tuple[int, str]] = []
+        for offset, kind, length in messages:
+            if kind == 1:
+                continue
+            try:
+                found = read(store_infos + data[offset : offset + _RRD_MESSAGE_HEADER.size + length])
+            except (RuntimeError, ValueError) as error:
+                unreadable.append((offset, str(error).split(": ", 1)[-1]))
+                continue
+            chunks.extend(found)
+            spans = [_step_span(chunk) for chunk in found]
+            spans = [span for span in spans if span is not None]
+            if spans:
+                readable.append((offset, (min(a for a, _ in spans), max(b for _, b in spans))))
+
+    def steps_within(offset: int) -> tuple[int, int]:
+        """The steps of the nearest readable data messages before and after ``offset``."""
+        before = [span for place, span in readable if place < offset]
+        after = [span for place, span in readable if place > offset]
+        return (before[-1][0] if before else 1, after[0][1] if after else 2**62)
+
+    parts = [dataclasses.replace(part, steps_within=steps_within(part.offset)) for part in damaged]
+    parts += [DamagedPart(offset, "message", error, steps_within=steps_within(offset)) for offset, error in unreadable]
+    return chunks, complete, tuple(sorted(parts, key=lambda part: part.offset)), application_id
+
+
+def _step_span(chunk: Any) -> tuple[int, int] | None:
+    """The first and last step of a chunk on the step timeline, None when it has none."""
+    if chunk.is_static or STEP_TIMELINE not in chunk.timeline_names:
+        return None
+    steps = chunk.to_record_batch().column(STEP_TIMELINE).to_numpy(zero_copy_only=False)
+    return (int(steps.min()), int(steps.max())) if len(steps) else None
+
+
+def _series_agree(chunks: Sequence[Any]) -> bool:
+    """Whether no series of these chunks lacks steps that another has (see :func:`logging_tools.salvage.series_gap`)."""
+    per_series: dict[str, list[np.ndarray]] = {}
+    for chunk in chunks:
+        if _step_span(chunk) is not None:
+            steps = chunk.to_record_batch().column(STEP_TIMELINE).to_numpy(zero_copy_only=False)
+            per_series.setdefault(chunk.entity_path, []).append(steps)
+    return series_gap({name: np.concatenate(parts) for name, parts in per_series.items()}) is None
 
 
 def has_footer(path: Path) -> bool:
@@ -576,23 +795,34 @@ def complete_prefix_length(path: Path) -> int:
     return _scan_frames(path)[0]
 
 
-def _scan_frames(path: Path) -> tuple[int, bool]:
+def _scan_frames(path: Path) -> tuple[int, bool, int | None]:
+    """Walk the message headers: (length of the leading whole messages, whether the end message
+    was reached, offset of a message header that does not make sense or None).
+
+    A header of an unknown kind, or one that runs past the end of a file that has rerun's
+    trailer (so was finished), is damage; a message running past the end of a file without the
+    trailer is where a killed writer stopped.
+    """
     size = os.path.getsize(path)
     with open(path, "rb") as stream:
         header = stream.read(_RRD_FILE_HEADER_LENGTH)
         if len(header) < _RRD_FILE_HEADER_LENGTH or not header.startswith(RRD_MAGIC):
-            return 0, False
+            return 0, False, None
         offset = _RRD_FILE_HEADER_LENGTH
         while offset + _RRD_MESSAGE_HEADER.size <= size:
             stream.seek(offset)
             kind, length = _RRD_MESSAGE_HEADER.unpack(stream.read(_RRD_MESSAGE_HEADER.size))
             end = offset + _RRD_MESSAGE_HEADER.size + length
+            if kind not in _RRD_KINDS:
+                return offset, False, offset
             if end > size:
-                break
+                stream.seek(max(size - _RRD_TRAILER_TAIL, 0))
+                finished = stream.read(len(_RRD_TRAILER_MAGIC)) == _RRD_TRAILER_MAGIC
+                return offset, False, offset if finished else None
             if kind == _RRD_KIND_END:
-                return offset, True
+                return offset, True, None
             offset = end
-        return offset, False
+        return offset, False, None
 
 
 def rerun_command() -> list[str]:

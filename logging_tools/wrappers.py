@@ -30,6 +30,7 @@ import functools
 import itertools
 import math
 import os
+import threading
 import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -40,6 +41,7 @@ import numpy as np
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, RecordEpisodeStatistics, TimeLimit
 
 from .errors import LoggingError
+from .failures import LogFailure
 from .files import check_log_directory
 from .metadata import (
     base_metadata,
@@ -52,6 +54,7 @@ from .metadata import (
     package_versions,
     unknown_names,
 )
+from .piped_file import in_copying_thread
 from .recorder import EpisodeRecorder, check_formats
 from .series import TIME_SERIES, SeriesSpec, info_items, is_numeric, layout_to_json, make_spec, observation_items
 
@@ -78,6 +81,15 @@ _LIVE_EPISODE_SETS: weakref.WeakSet[_OpenEpisodes] = weakref.WeakSet()
 def _close_at_exit() -> None:
     for episodes in list(_LIVE_EPISODE_SETS):
         episodes.close_all("interpreter exit")
+
+
+def _close_garbage_collected(episodes: _OpenEpisodes) -> None:
+    if in_copying_thread():
+        # A collection inside the thread that copies an .rrd into its file: finishing a file
+        # here could wait for that very thread.
+        threading.Thread(target=episodes.close_all, args=("garbage collected",), daemon=True).start()
+    else:
+        episodes.close_all("garbage collected")
 
 
 atexit.register(_close_at_exit)
@@ -365,9 +377,10 @@ class _LoggerCore:
         self._versions = package_versions()
         self._seed: Any = None
         self.files: list[Path] = []
+        self.failures: list[LogFailure] = []
         self._open = _OpenEpisodes(num_envs)
         _LIVE_EPISODE_SETS.add(self._open)
-        self._finalizer = weakref.finalize(self, _OpenEpisodes.close_all, self._open, "garbage collected")
+        self._finalizer = weakref.finalize(self, _close_garbage_collected, self._open)
         self._finalizer.atexit = False  # _close_at_exit handles the exit, before rerun shuts down
 
     def _episode_meta(
@@ -396,7 +409,12 @@ class _LoggerCore:
 
     def _open_episode(self, stem: str, meta: dict[str, Any]) -> _Episode:
         recorder = EpisodeRecorder(
-            self.log_dir, stem, self.formats, overwrite=self.overwrite, flush_every=self.flush_every
+            self.log_dir,
+            stem,
+            self.formats,
+            overwrite=self.overwrite,
+            flush_every=self.flush_every,
+            on_failure=self.failures.append,
         )
         self.files.extend(recorder.paths.values())
         meta["name"] = recorder.stem
@@ -513,6 +531,8 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
     ----------
     files : list of pathlib.Path
         Every file this logger has created, in order.
+    failures : list of LogFailure
+        Every file whose writing stopped on an ``OSError``, in order (see Notes).
 
     Notes
     -----
@@ -522,6 +542,17 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
     two processes never write the same file) and finished when the episode terminates or is
     truncated, at the next ``reset``, on ``close()``, when ``step`` raises, when the logger is
     garbage-collected and at interpreter exit.
+
+    A file that cannot be written (a full disk, an I/O error, a quota: any ``OSError`` while
+    writing a block or finishing the episode) does not stop the run: the logger stops writing
+    that file for the rest of the episode, leaves what reached it on disk (``delay-logs recover``
+    turns it into a finished file), appends a :class:`~logging_tools.LogFailure` to
+    ``failures`` and goes on; the other format's file is still written and finished. ``step``,
+    ``reset`` and ``close`` raise nothing and print nothing for such a failure: check
+    ``failures`` (each one's ``message`` is one line naming the file and the error). The next
+    episode tries again with new files. Only a failure to create the files at ``reset`` (an
+    unwritable directory) raises :class:`~logging_tools.LoggingError`, as do errors that are
+    not ``OSError``.
 
     Examples
     --------
@@ -865,6 +896,8 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
     ----------
     files : list of pathlib.Path
         Every file this logger has created, in order.
+    failures : list of LogFailure
+        Every file whose writing stopped on an ``OSError``, as for :class:`EpisodeLogger`.
 
     Notes
     -----

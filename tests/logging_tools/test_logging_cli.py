@@ -79,14 +79,16 @@ def test_recover_of_a_finished_file_writes_nothing(files, capsys):
 
 @pytest.mark.parametrize("command", ["info", "verify", "convert", "view", "recover"])
 def test_bad_input_exits_2_with_one_line(command, tmp_path, capsys):
+    # verify reports each file on a line of its own, a FAILED one with exit code 1
+    code, stream = (1, "out") if command == "verify" else (2, "err")
     missing = tmp_path / "missing.rrd"
-    assert main([command, str(missing)]) == 2
-    err = capsys.readouterr().err
+    assert main([command, str(missing)]) == code
+    err = getattr(capsys.readouterr(), stream)
     assert err.count("\n") == 1 and str(missing) in err
     not_a_log = tmp_path / "notes.mcap"
     not_a_log.write_text("hello")
-    assert main([command, str(not_a_log)]) == 2
-    err = capsys.readouterr().err
+    assert main([command, str(not_a_log)]) == code
+    err = getattr(capsys.readouterr(), stream)
     assert err.count("\n") == 1 and str(not_a_log) in err and "not" in err
 
 
