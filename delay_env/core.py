@@ -574,8 +574,29 @@ def _recorded_past_value(hist, i, s, W, M, dt, inv_dt, n, out, o, derivative):
                 out[o + n + l] = 0.0
         return
     j, tau = _recorded_past_interval(s, W, inv_dt)
-    a = M + W + j
-    b = a + 1
+    _hermite_value(hist, i, M + W + j, M + W + j + 1, tau, dt, inv_dt, n, out, o, derivative)
+
+
+@_hot
+def _recorded_past_prefix(hist, i, s, W, M, dt, inv_dt, n, out, o0, o1):
+    """P0(s) = int_0^s x and P1(s) = int_0^s r x(r) dr for s < 0 from the recorded past."""
+    if s * inv_dt <= -W:
+        a = M
+        t_a = -W * dt
+        for l in range(n):
+            c = hist[a, i, H_X, l]
+            out[o0 + l] = hist[a, i, H_P0, l] + c * (s - t_a)
+            out[o1 + l] = hist[a, i, H_P1, l] + 0.5 * c * (s * s - t_a * t_a)
+        return
+    j, tau = _recorded_past_interval(s, W, inv_dt)
+    _hermite_prefix(hist, i, M + W + j, M + W + j + 1, tau, j * dt, dt, n, out, o0, o1)
+
+
+# --- the cubic Hermite between two stored points --------------------------------------------
+@_hot_inline
+def _hermite_value(hist, i, a, b, tau, dt, inv_dt, n, out, o, derivative):
+    """x and (if `derivative`) x' at tau in [0, 1] of the interval between history rows a and
+    b: the cubic Hermite through x and the right slope at a, x and the left slope at b."""
     t2 = tau * tau
     t3 = t2 * tau
     h00 = 2 * t3 - 3 * t2 + 1
@@ -594,33 +615,24 @@ def _recorded_past_value(hist, i, s, W, M, dt, inv_dt, n, out, o, derivative):
                               + d10 * hist[a, i, H_XDR, l] + d11 * hist[b, i, H_XDL, l])
 
 
-@_hot
-def _recorded_past_prefix(hist, i, s, W, M, dt, inv_dt, n, out, o0, o1):
-    """P0(s) = int_0^s x and P1(s) = int_0^s r x(r) dr for s < 0 from the recorded past."""
-    if s * inv_dt <= -W:
-        a = M
-        t_a = -W * dt
-        for l in range(n):
-            c = hist[a, i, H_X, l]
-            out[o0 + l] = hist[a, i, H_P0, l] + c * (s - t_a)
-            out[o1 + l] = hist[a, i, H_P1, l] + 0.5 * c * (s * s - t_a * t_a)
-        return
-    j, tau = _recorded_past_interval(s, W, inv_dt)
-    a = M + W + j
-    b = a + 1
+@_hot_inline
+def _hermite_prefix(hist, i, a, b, tau, tj, dt, n, out, o0, o1):
+    """P0 and P1 at tau of the interval [t_j, t_j + dt] between history rows a and b: row a's
+    stored prefix integrals plus the exact integrals of the cubic Hermite from t_j."""
     t2 = tau * tau
     t3 = t2 * tau
     t4 = t3 * tau
     t5 = t4 * tau
+    # antiderivatives of the Hermite basis on [0, tau] ...
     g00 = 0.5 * t4 - t3 + tau
     g10 = 0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2
     g01 = -0.5 * t4 + t3
     g11 = 0.25 * t4 - t3 / 3.0
+    # ... and of tau times the basis
     m00 = 0.4 * t5 - 0.75 * t4 + 0.5 * t2
     m10 = 0.2 * t5 - 0.5 * t4 + t3 / 3.0
     m01 = -0.4 * t5 + 0.75 * t4
     m11 = 0.2 * t5 - 0.25 * t4
-    tj = j * dt
     for l in range(n):
         xa = hist[a, i, H_X, l]
         xb = hist[b, i, H_X, l]
@@ -683,24 +695,8 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
             out[o + n + l] = d0
         return
     j, tau = _hermite_interval(k, s, s_ref, pf[sc + 4], pf[sc + 5], M)
-    a = j & (M - 1)
-    b = (j + 1) & (M - 1)
-    t2 = tau * tau
-    t3 = t2 * tau
-    h00 = 2 * t3 - 3 * t2 + 1
-    h10 = (t3 - 2 * t2 + tau) * dt
-    h01 = -2 * t3 + 3 * t2
-    h11 = (t3 - t2) * dt
-    for l in range(n):
-        out[o + l] = (h00 * hist[a, i, H_X, l] + h10 * hist[a, i, H_XDR, l]
-                      + h01 * hist[b, i, H_X, l] + h11 * hist[b, i, H_XDL, l])
-    if derivative:
-        d00 = (6 * t2 - 6 * tau) * pf[sc + 4]
-        d10 = 3 * t2 - 4 * tau + 1
-        d11 = 3 * t2 - 2 * tau
-        for l in range(n):
-            out[o + n + l] = (d00 * (hist[a, i, H_X, l] - hist[b, i, H_X, l])
-                              + d10 * hist[a, i, H_XDR, l] + d11 * hist[b, i, H_XDL, l])
+    _hermite_value(hist, i, j & (M - 1), (j + 1) & (M - 1), tau, dt, pf[sc + 4], n, out, o,
+                   derivative)
 
 
 @_jit
@@ -737,32 +733,7 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
             out[o1 + l] = 0.5 * x0 * s * s + d0 * s * s * s / 3.0
         return
     j, tau = _hermite_interval(k, s, s + 1.0, pf[sc + 4], pf[sc + 5], M)
-    a = j & (M - 1)
-    b = (j + 1) & (M - 1)
-    t2 = tau * tau
-    t3 = t2 * tau
-    t4 = t3 * tau
-    t5 = t4 * tau
-    # antiderivatives of the Hermite basis on [0, tau] ...
-    g00 = 0.5 * t4 - t3 + tau
-    g10 = 0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2
-    g01 = -0.5 * t4 + t3
-    g11 = 0.25 * t4 - t3 / 3.0
-    # ... and of tau times the basis
-    m00 = 0.4 * t5 - 0.75 * t4 + 0.5 * t2
-    m10 = 0.2 * t5 - 0.5 * t4 + t3 / 3.0
-    m01 = -0.4 * t5 + 0.75 * t4
-    m11 = 0.2 * t5 - 0.25 * t4
-    tj = j * dt
-    for l in range(n):
-        xa = hist[a, i, H_X, l]
-        xb = hist[b, i, H_X, l]
-        ma = hist[a, i, H_XDR, l] * dt
-        mb = hist[b, i, H_XDL, l] * dt
-        i0 = dt * (g00 * xa + g10 * ma + g01 * xb + g11 * mb)
-        i1 = tj * i0 + dt * dt * (m00 * xa + m10 * ma + m01 * xb + m11 * mb)
-        out[o0 + l] = hist[a, i, H_P0, l] + i0
-        out[o1 + l] = hist[a, i, H_P1, l] + i1
+    _hermite_prefix(hist, i, j & (M - 1), (j + 1) & (M - 1), tau, j * dt, dt, n, out, o0, o1)
 
 
 @_jit

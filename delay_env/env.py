@@ -11,14 +11,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from . import core
 from .plant import Plant, draw_guesses
 from .scenario_types import Scenario
 
 __all__ = [
-    "DelayIdEnv", "action_space_for", "as_action", "make_model", "observation_space_for",
-    "resolve_scenario",
+    "DelayIdEnv", "action_space_for", "as_action", "make_model", "model_for",
+    "observation_keys", "observation_space_for", "resolve_scenario", "seed_generators",
 ]
 
 
@@ -52,6 +53,33 @@ def observation_space_for(sc: Scenario) -> spaces.Dict:
     return spaces.Dict(obs)
 
 
+def observation_keys(sc: Scenario, lay: core.OutputLayout) -> tuple[tuple[str, slice], ...]:
+    """(key, column slice of the core's output row) of each observation entry, in the order
+    of `observation_space_for`."""
+    keys = [("t", lay.t), ("x", lay.x)]
+    if sc.measurement.xdot:
+        keys.append(("xdot", lay.xdot))
+    if sc.inputs > 0:
+        keys += [("u", lay.u), ("udot", lay.udot)]
+    if sc.forcing is not None:
+        keys.append(("w", lay.w))
+    return tuple(keys)
+
+
+def seed_generators(rngs: list, seed, mask: np.ndarray) -> None:
+    """Seed the generators of the sub-envs of mask: an int s seeds sub-env i with s + i, a list
+    gives each its own (Gymnasium's vector convention); None leaves them."""
+    if seed is None:
+        return
+    count = len(rngs)
+    seeds = [int(seed) + i for i in range(count)] if isinstance(seed, (int, np.integer)) \
+        else list(seed)
+    if len(seeds) != count:
+        raise ValueError(f"seed must be an int or a list of {count} ints")
+    for i in np.flatnonzero(mask):
+        rngs[i] = seeding.np_random(seeds[i])[0]
+
+
 def action_space_for(sc: Scenario) -> spaces.Box:
     """A float64 Box of the unknowns in ``[unknown]`` order, bounds from the file."""
     low = np.array([u.low for u in sc.unknowns for _ in range(u.size)], dtype=np.float64)
@@ -61,6 +89,12 @@ def action_space_for(sc: Scenario) -> spaces.Box:
 
 def make_model(sc: Scenario, plant: Plant, i: int, guess: np.ndarray, obs: dict) -> dict:
     """What an estimator may know at reset: never the unknowns' true values."""
+    return model_for(sc, plant.signals[i], guess, obs)
+
+
+def model_for(sc: Scenario, signal, guess: np.ndarray, obs: dict, **extra) -> dict:
+    """The reset ``info["model"]`` of a sub-env of `sc` whose input is `signal`, first guess
+    `guess` (U,) and first observation `obs`; `extra` entries are added (recorded data)."""
     space = action_space_for(sc)
     return {
         "scenario": sc.masked(),
@@ -71,10 +105,11 @@ def make_model(sc: Scenario, plant: Plant, i: int, guess: np.ndarray, obs: dict)
         "dt": sc.dt,
         "duration": sc.duration,
         "initial": sc.initial,
-        "input": plant.signals[i],
+        "input": signal,
         "measurement": sc.measurement,
         "h_max": sc.h_max,
         "initial_observation": {k: np.array(v, copy=True) for k, v in obs.items()},
+        **extra,
     }
 
 
@@ -244,14 +279,7 @@ class DelayIdEnv(gym.Env):
         self.unknowns = sc.unknown_names
         self._U = sc.action_size
         self._action_shape = (self._U,)
-        keys = [("t", lay.t), ("x", lay.x)]
-        if sc.measurement.xdot:
-            keys.append(("xdot", lay.xdot))
-        if sc.inputs > 0:
-            keys += [("u", lay.u), ("udot", lay.udot)]
-        if sc.forcing is not None:
-            keys.append(("w", lay.w))
-        self._obs_keys = tuple(keys)
+        self._obs_keys = observation_keys(sc, lay)
         if type(self).step is DelayIdEnv.step and type(self)._observation is DelayIdEnv._observation:
             # Every observation and info array of a step is a slice of that step's fresh output
             # row, at the same place every step: an episode logger may copy the row alone.

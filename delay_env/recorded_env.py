@@ -26,9 +26,12 @@ from .data_files import DataError
 from .env import (
     action_space_for,
     as_action,
+    model_for,
+    observation_keys,
     observation_space_for,
     parse_reset_options,
     resolve_scenario,
+    seed_generators,
 )
 from .plant import draw_guesses
 from .recorded import RecordedEpisode, bind, find_segments
@@ -321,29 +324,12 @@ class _Playback:
         """What an estimator may know at reset (as `delay_env.env.make_model`), plus the
         recorded past, the data's time offset and the suggested differentiator window."""
         ep = self.playing[i]
-        sc = ep.scenario
-        space = action_space_for(sc)
-        return {
-            "scenario": sc.masked(),
-            "unknowns": sc.unknown_names,
-            "low": space.low.copy(),
-            "high": space.high.copy(),
-            "guess": guess.copy(),
-            "dt": sc.dt,
-            "duration": sc.duration,
-            "initial": sc.initial,
-            "input": ep.signal,
-            "measurement": sc.measurement,
-            "h_max": sc.h_max,
-            "initial_observation": {k: np.array(v, copy=True) for k, v in obs.items()},
-            "past": ep.past,
-            "derivative_window": ep.derivative_window,
-            "residual_filter": ep.residual_filter,
-            "t_offset": ep.t_offset,
-            "data": ep.recording.source,
-            "segment": ep.segment.index,
-            "segments": len(self.segments[int(self.files[i])]),
-        }
+        return model_for(
+            ep.scenario, ep.signal, guess, obs, past=ep.past,
+            derivative_window=ep.derivative_window, residual_filter=ep.residual_filter,
+            t_offset=ep.t_offset, data=ep.recording.source, segment=ep.segment.index,
+            segments=len(self.segments[int(self.files[i])]),
+        )
 
 
 class RecordedEnv(gym.Env):
@@ -422,7 +408,7 @@ class RecordedEnv(gym.Env):
         self.observation_space = observation_space_for(self.scenario)
         self.action_space = action_space_for(model)
         self.unknowns = model.unknown_names
-        self._obs_keys = _obs_keys(self.scenario, self._play.layout)
+        self._obs_keys = observation_keys(self.scenario, self._play.layout)
         self._action_shape = (model.action_size,)
         self._done = True
         self._next_segment = 0
@@ -507,7 +493,7 @@ class RecordedVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.unknowns = model.unknown_names
-        self._obs_keys = _obs_keys(self.scenario, self._play.layout)
+        self._obs_keys = observation_keys(self.scenario, self._play.layout)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._started = False
@@ -544,13 +530,7 @@ class RecordedVectorEnv(VectorEnv):
         mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         if mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},)")
-        if seed is not None:
-            seeds = ([int(seed) + i for i in range(self.num_envs)]
-                     if isinstance(seed, (int, np.integer)) else list(seed))
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or a list of {self.num_envs} ints")
-            for i in np.flatnonzero(mask):
-                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        seed_generators(self._rngs, seed, mask)
         self._guess = opts.get("guess", {})
         segments = opts["segment"]
         if segments is None:
@@ -599,17 +579,6 @@ def _forcing(sc: Scenario, t: np.ndarray) -> np.ndarray | None:
         return None
     return np.asarray(sc.forcing.amplitude)[None, :] * np.sin(
         sc.forcing.omega * t + sc.forcing.phase)[:, None]
-
-
-def _obs_keys(sc: Scenario, lay: core.OutputLayout) -> tuple:
-    keys = [("t", lay.t), ("x", lay.x)]
-    if sc.measurement.xdot:
-        keys.append(("xdot", lay.xdot))
-    if sc.inputs > 0:
-        keys += [("u", lay.u), ("udot", lay.udot)]
-    if sc.forcing is not None:
-        keys.append(("w", lay.w))
-    return tuple(keys)
 
 
 def _parse_options(options, model: Scenario, num_envs: int) -> dict:

@@ -32,7 +32,9 @@ Defaults and rules beyond ``SCENARIOS.md``
 Top level
     ``name`` matches ``[A-Za-z0-9_.-]+``, is at most 128 characters and is not made of dots only
     (it becomes part of file names). ``description`` defaults to ``""``. ``dt`` must not exceed
-    ``duration``. ``states`` (1 to 10,000) and ``inputs`` (0 to 10,000) are integers; when left
+    ``duration``. ``dt`` and ``duration`` may be left out (NaN): the file is then a *model*,
+    fitted to data (``[data]``, `Scenario.is_model`), as is a file whose unknown has no value
+    in ``[params]``. ``states`` (1 to 10,000) and ``inputs`` (0 to 10,000) are integers; when left
     out, n is the row count of the first ``A`` or ``B`` and p the column count of the first ``B``
     (0 when there is no ``B``). A scenario without any matrix must give ``states``. Giving
     ``inputs`` without any ``B`` is allowed (u is then observed but does not act on the plant).

@@ -15,9 +15,11 @@ from .env import (
     action_space_for,
     as_action,
     make_model,
+    observation_keys,
     observation_space_for,
     parse_reset_options,
     resolve_scenario,
+    seed_generators,
 )
 from .plant import Plant, draw_guesses
 
@@ -77,14 +79,7 @@ class DelayIdVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.unknowns = sc.unknown_names
-        keys = [("t", lay.t), ("x", lay.x)]
-        if sc.measurement.xdot:
-            keys.append(("xdot", lay.xdot))
-        if sc.inputs > 0:
-            keys += [("u", lay.u), ("udot", lay.udot)]
-        if sc.forcing is not None:
-            keys.append(("w", lay.w))
-        self._obs_keys = tuple(keys)
+        self._obs_keys = observation_keys(sc, lay)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._any_reset_due = True
@@ -131,16 +126,7 @@ class DelayIdVectorEnv(VectorEnv):
         mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         if mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},)")
-        if seed is not None:
-            seeds = (
-                [int(seed) + i for i in range(self.num_envs)]
-                if isinstance(seed, (int, np.integer))
-                else list(seed)
-            )
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or a list of {self.num_envs} ints")
-            for i in np.flatnonzero(mask):
-                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        seed_generators(self._rngs, seed, mask)
         self._guess = opts.get("guess", {})
         # sub-envs outside the mask keep their last observation (as Gymnasium's SyncVectorEnv)
         rows = self._last_rows.copy()

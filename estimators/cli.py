@@ -175,6 +175,7 @@ def run_one(
         "duration": sc.duration,
         "estimator_steps_per_second": batch.steps_per_second,
         "files": list(batch.files),
+        "log_errors": list(batch.log_errors),
     }
 
 
@@ -191,6 +192,15 @@ def _print_summary(result: dict[str, Any]) -> None:
         print("the plant diverged: the episode ended early")
 
 
+def _report_log_errors(command: str, errors: Sequence[str]) -> int:
+    """Print each log file that could not be written (after the result), one line each;
+    exit code 1 when there is one (the result itself is complete)."""
+    sys.stdout.flush()
+    for message in errors:
+        print(f"delay-id {command}: {message}", file=sys.stderr)
+    return 1 if errors else 0
+
+
 def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None) -> int:
     """Fit `model` to `data` and print the result (``fit``, and ``run`` of a model with data)."""
     from .fit import fit
@@ -204,7 +214,7 @@ def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None
         print(result.format())
         for f in result.files:
             print(f"wrote {f}")
-    return 0
+    return _report_log_errors(args.command, result.log_errors)
 
 
 # -- subcommands -----------------------------------------------------------------------------
@@ -244,7 +254,7 @@ def cmd_run(args) -> int:
         _print_summary(result)
         for f in result["files"]:
             print(f"wrote {f}")
-    return 0
+    return _report_log_errors("run", result["log_errors"])
 
 
 def cmd_demo(args) -> int:
@@ -261,7 +271,7 @@ def cmd_demo(args) -> int:
         print(f"Rerun log:  {f}\n  open it:  delay-logs view {f}   (or: rerun {f})")
     for f in mcap:
         print(f"MCAP log:   {f}\n  open it in Foxglove (Open local file), or: delay-logs info {f}")
-    return 0
+    return _report_log_errors("demo", result["log_errors"])
 
 
 def cmd_list(args) -> int:

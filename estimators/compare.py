@@ -62,7 +62,7 @@ METHODS = ("rk4", "euler")
 COLUMNS = (
     "scenario", "estimator", "params", "overrides", "seed", "applicable", "status", "reason",
     "t_converged", "final_error", "iae", "chattering", "diverged", "steps_per_second",
-    "wall_seconds", "dt", "duration", "unknowns",
+    "wall_seconds", "dt", "duration", "unknowns", "log_errors",
 )
 
 #: columns that depend on the machine, not on the computation
@@ -191,7 +191,7 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
                    "status": status, "reason": reason, "t_converged": math.nan,
                    "final_error": math.nan, "iae": math.nan, "chattering": math.nan,
                    "diverged": False, "steps_per_second": math.nan,
-                   "wall_seconds": time.perf_counter() - start}
+                   "wall_seconds": time.perf_counter() - start, "log_errors": ""}
             for u in names:
                 row.update({f"final_error_{u}": math.nan, f"abs_error_{u}": math.nan,
                             f"estimate_{u}": math.nan, f"truth_{u}": math.nan})
@@ -225,7 +225,8 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
                "status": "diverged" if diverged else "ok", "reason": "",
                "t_converged": float(t_conv[k]), "final_error": float(norm_err[k].max()),
                "iae": float(iae[k]), "chattering": float(chat[k]), "diverged": diverged,
-               "steps_per_second": float(batch.steps_per_second), "wall_seconds": wall}
+               "steps_per_second": float(batch.steps_per_second), "wall_seconds": wall,
+               "log_errors": "; ".join(batch.log_errors)}
         for c, u in enumerate(names):
             row.update({f"final_error_{u}": float(norm_err[k, c]),
                         f"abs_error_{u}": float(abs_err[k, c]),
@@ -265,7 +266,8 @@ def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict
                "final_error": float(np.max(norm_err)), "iae": math.nan,
                "chattering": float(np.nanmax(np.nanstd(tail, axis=0) / span)),
                "diverged": False, "steps_per_second": r.samples * len(results) / wall,
-               "wall_seconds": wall, "dt": r.dt, "duration": float(r.times[-1])}
+               "wall_seconds": wall, "dt": r.dt, "duration": float(r.times[-1]),
+               "log_errors": "; ".join(r.log_errors)}
         for c, u in enumerate(r.unknowns):
             row.update({f"final_error_{u}": float(norm_err[c]), f"abs_error_{u}": float(abs_err[c]),
                         f"estimate_{u}": float(r.estimate[c]), f"truth_{u}": float(truth[c])})
@@ -735,13 +737,25 @@ def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path,
 
 
 def write_outputs(table, results: list[dict], cells: list[Cell], out) -> list[Path]:
-    """Write results.csv, results.parquet, summary.md and the plots into `out`."""
+    """Write results.csv, results.parquet, summary.md and the plots into `out`; a file that
+    cannot be written (a full disk, ...) is skipped, its one-line reason added to
+    ``table.attrs["write_errors"]``. Returns the files written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = [out / "results.csv", out / "results.parquet", out / "summary.md"]
-    table.to_csv(files[0], index=False)
-    table.to_parquet(files[1], index=False)
-    files[2].write_text(summary_markdown(table), encoding="utf-8")
+    errors = table.attrs.setdefault("write_errors", [])
+    written: list[Path] = []
+
+    def write(path: Path, save) -> None:
+        try:
+            save(path)
+            written.append(path)
+        except OSError as exc:
+            errors.append(f"cannot write {path}: {exc.strerror or exc}")
+
+    write(out / "results.csv", lambda p: table.to_csv(p, index=False))
+    write(out / "results.parquet", lambda p: table.to_parquet(p, index=False))
+    write(out / "summary.md", lambda p: p.write_text(summary_markdown(table), encoding="utf-8"))
+    files = written
     by_scenario: dict[str, list[tuple[str, dict]]] = {}
     for cell, res in zip(cells, results):
         if res["series"] is None:
@@ -755,8 +769,11 @@ def write_outputs(table, results: list[dict], cells: list[Cell], out) -> list[Pa
         same = [e for e in entries if e[1]["unknowns"] == first]
         plots.mkdir(exist_ok=True)
         pe, pr = plots / f"{_slug(name)}_estimates.png", plots / f"{_slug(name)}_errors.png"
-        _plot_scenario(name, same, pe, pr)
-        files += [pe, pr]
+        try:
+            _plot_scenario(name, same, pe, pr)
+            files += [pe, pr]
+        except OSError as exc:
+            errors.append(f"cannot write the plots of {name} in {plots}: {exc.strerror or exc}")
     return files
 
 
@@ -861,10 +878,9 @@ def cmd_compare(args) -> int:
         print(f"delay-id compare: {exc}", file=sys.stderr)
         return 2
     errors = table[table["status"] == "error"]
-    for (scenario, estimator), sub in errors.groupby(["scenario", "estimator"], sort=False):
-        print(f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}",
-              file=sys.stderr)
-    files = [str(out / f) for f in ("results.csv", "results.parquet", "summary.md")]
+    write_errors = list(table.attrs.get("write_errors", []))
+    files = [str(out / f) for f in ("results.csv", "results.parquet", "summary.md")
+             if not any(f"{out / f}:" in e for e in write_errors)]
     files += sorted(str(p) for p in (out / "plots").glob("*.png"))
     if args.json:
         print(json.dumps({"out": str(out), "rows": int(len(table)), "files": files,
@@ -873,7 +889,18 @@ def cmd_compare(args) -> int:
         print(summary_markdown(table))
         for f in files:
             print(f"wrote {f}")
-    return 1 if len(errors) else 0
+    sys.stdout.flush()
+    # after the results: what failed, one line each (the finished cells are all in the table)
+    for (scenario, estimator), sub in errors.groupby(["scenario", "estimator"], sort=False):
+        print(f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}",
+              file=sys.stderr)
+    logs = table[table["log_errors"].astype(str) != ""] if "log_errors" in table else table[:0]
+    for (scenario, estimator), sub in logs.groupby(["scenario", "estimator"], sort=False):
+        print(f"delay-id compare: {scenario} / {estimator}: {sub['log_errors'].iloc[0]}",
+              file=sys.stderr)
+    for message in write_errors:
+        print(f"delay-id compare: {message}", file=sys.stderr)
+    return 1 if len(errors) or len(logs) or write_errors else 0
 
 
 def add_compare_parser(subparsers) -> Any:

@@ -129,6 +129,8 @@ class FitResult:
     identifiability: Any = None
     gaps: list[tuple[float, float]] = field(default_factory=list)
     files: list[str] = field(default_factory=list)
+    #: one line per log or plot file that could not be written; the fit itself is complete
+    log_errors: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``delay-id fit --json`` object (JSON-serialisable; null for NaN or inf)."""
@@ -165,6 +167,7 @@ class FitResult:
             "identifiable": None if self.identifiability is None else bool(
                 self.identifiability.identifiable),
             "files": list(self.files),
+            "log_errors": list(self.log_errors),
         }
         return out
 
@@ -341,6 +344,7 @@ def fit_batch(
     held_until = [0] * len(items)
     episodes: list[list[RecordedEpisode]] = [[] for _ in items]
     files: list[list[str]] = [[] for _ in items]
+    log_errors: list[list[str]] = [[] for _ in items]
     bar = None
     rounds = max(len(play.segments[0]) for play in plays)
     for s in range(rounds):
@@ -395,8 +399,9 @@ def fit_batch(
                 held_until[n] = segs[a].stop
                 episodes[n].append(play.episode(a, s))
                 if logger is not None:
-                    files[n] += [str(p) for p in logger.files if f"env{a}__" in Path(p).name
-                                 or len(members) == 1]
+                    mine = lambda p: f"env{a}__" in Path(p).name or len(members) == 1  # noqa: E731
+                    files[n] += [str(p) for p in logger.files if mine(p)]
+                    log_errors[n] += [f.message for f in logger.failures if mine(f.path)]
     if bar is not None:
         bar.close()
     results = []
@@ -404,12 +409,17 @@ def fit_batch(
     for n, (f, seed) in enumerate(items):
         results.append(_result(sc, est, recordings[f], plays[f], seed, low, high, estimates[n],
                                episodes[n], files[n], analyse))
+        results[-1].log_errors = log_errors[n]
     if plot:
         folder = Path(log_dir) if log_dir is not None else Path.cwd()
         for result in results:
             stem = (f"{_slug(sc.name)}__{est.name}__{_slug(Path(result.data).stem)}"
                     f"__seed{result.seed}")
-            result.files.append(str(result.plot(folder / f"{stem}.png")))
+            path = folder / f"{stem}.png"
+            try:
+                result.files.append(str(result.plot(path)))
+            except OSError as exc:  # a full disk must not lose the fit
+                result.log_errors.append(f"cannot write {path}: {exc.strerror or exc}")
     return results
 
 

@@ -62,6 +62,8 @@ class EpisodeBatch:
     diverged: np.ndarray
     estimator_seconds: float
     files: list[str] = field(default_factory=list)
+    #: one line per log file that could not be written (a full disk, ...); the run is complete
+    log_errors: list[str] = field(default_factory=list)
 
     @property
     def num_envs(self) -> int:
@@ -187,13 +189,15 @@ def run_batch(
             break
     if bar is not None:
         bar.close()
+    log_errors: list[str] = []
     if logger is not None:
         logger.close()
         files = [str(f) for f in getattr(logger, "files", [])]
+        log_errors = [f.message for f in getattr(logger, "failures", [])]
     space = action_space_for(sc)
     return EpisodeBatch(
         scenario=sc, estimator=est.name, params=est.get_params(), seeds=seeds,
         unknowns=sc.unknown_names, low=space.low.copy(), high=space.high.copy(), times=times,
         estimates=estimates, truths=truths, residuals=residuals, rewards=rewards,
-        diverged=diverged, estimator_seconds=spent, files=files,
+        diverged=diverged, estimator_seconds=spent, files=files, log_errors=log_errors,
     )

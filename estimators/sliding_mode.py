@@ -46,7 +46,9 @@ of 2 tau, which knows x' at t - tau, not at t; the laws then run on the shifted 
 the paper's footnote 5: the switching function is evaluated at t - tau), ``"central"`` (the
 same with tau = dt, the central difference), ``"difference"`` (backward difference,
 first-order low-pass with time constant ``filter_time``) or ``"levant"`` (Levant's robust exact
-differentiator, with ``levant_c`` bounding |x''|). Algorithm C needs none.
+differentiator, with ``levant_c`` bounding |x''|). Algorithm C needs none for its law, but a
+centred one's slopes still shape its interpolant of x between the samples (the delayed values
+at delays off the grid), so it takes ``"savgol"`` and ``"central"`` too.
 """
 
 from __future__ import annotations
@@ -127,7 +129,8 @@ class SlidingModeEstimator(Estimator):
         max(5 s, 2 h_max): slow enough that an estimate stops moving when the excitation
         dies out (then only noise would drive it).
     differentiator : {"savgol", "central", "difference", "levant"}
-        Derivative source when x' is not observed (Algorithm C ignores it). ``"savgol"``
+        Derivative source when x' is not observed (Algorithm C uses only the centred ones, for
+        its interpolant's slopes). ``"savgol"``
         (default): the centred Savitzky-Golay fit over ``savgol_window`` seconds, x and x' at
         the window's centre t - tau (tau half the window), with the switching function
         evaluated there: the shifted system (31) of the paper's footnote 5, no lag and so no
@@ -250,7 +253,9 @@ class SlidingModeEstimator(Estimator):
     def _savgol(self, models, sc: Scenario, dt: float) -> tuple[int, int]:
         """(q, degree) of the centred differentiator: its half-width in samples (0: none in
         use) and the degree of its polynomial."""
-        if sc.measurement.xdot or not self._needs_xdot or self.differentiator not in _CENTRED:
+        # (Algorithm C takes no x', but the centred fit's slopes shape its interpolant of x
+        # between the samples: x(t - h) at a delay off the grid)
+        if sc.measurement.xdot or self.differentiator not in _CENTRED:
             return 0, 0
         if self.differentiator == "central":
             return 1, 2
@@ -413,7 +418,7 @@ class SlidingModeEstimator(Estimator):
         x = obs["x"]
         if self._measured_xdot:
             xd = obs["xdot"]
-        elif self._needs_xdot:
+        elif self._needs_xdot or self._q > 0:
             if not np.isfinite(x).all():
                 raise ObservationError(f"{self.name}: observation 'x' is not finite")
             xd = self._derivative(x)

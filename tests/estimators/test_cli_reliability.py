@@ -33,7 +33,7 @@ def _run(capsys, *argv):
     (["fit", "x.csv", "--model", "example1", "--seed", "-3"], "--seed"),
     (["compare", "example1", "--estimator", "algorithm_a", "--out", "o", "--seeds", "x"], "--seeds"),
 ])
-def test_every_bad_option_is_one_line_naming_it(capsys, argv, text):
+def test_every_bad_option_is_one_line_naming_it(capsys, argv, text, warm):
     code, out, err = _run_exit(capsys, argv)
     assert code == 2 and out == ""
     lines = err.strip().splitlines()
@@ -61,7 +61,7 @@ def test_a_broken_pipe_ends_quietly():
     assert proc.stdout.strip()
 
 
-def test_running_out_of_memory_is_one_line(capsys, monkeypatch):
+def test_running_out_of_memory_is_one_line(capsys, monkeypatch, warm):
     def exhausted(args):
         raise MemoryError
 
@@ -122,3 +122,87 @@ def test_ray_runs_as_many_cells_at_once_as_asked():
             most = max(most, in_flight)
         assert most == workers, (workers, spans)
         assert not ray.is_initialized()
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 KiB tmpfs (root only; skipped with the reason otherwise): far too small for an
+    episode's logs."""
+    mount_point = tmp_path / "full"
+    mount_point.mkdir()
+    try:
+        result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
+                                 str(mount_point)], capture_output=True, text=True)
+    except OSError as exc:
+        pytest.skip(f"cannot mount a tmpfs: {exc}")
+    if result.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs: {(result.stderr or result.stdout).strip()}")
+    try:
+        yield mount_point
+    finally:
+        if subprocess.run(["umount", str(mount_point)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "--lazy", str(mount_point)], check=True)
+
+
+@pytest.fixture
+def warm(monkeypatch):
+    """No compile notice (the kernels are compiled by the first test that needs them)."""
+    from estimators import warmup
+
+    monkeypatch.setattr(warmup, "is_cold", lambda: False)
+
+
+def test_a_full_disk_keeps_the_result(full_disk, capsys, warm):
+    """``delay-id run example1 --json --log-dir FULL``: the estimate is printed; each log file
+    that could not be written is one line after it; exit code 1."""
+    import json
+
+    code, out, err = _run(capsys, "run", "example1", "--json", "--log-dir", full_disk)
+    assert code == 1
+    result = json.loads(out)
+    assert abs(result["estimate"][0] - 1.0) < 1e-6
+    lines = err.strip().splitlines()
+    assert lines and all(line.startswith("delay-id run: cannot write ") for line in lines), err
+    assert all("No space left on device" in line for line in lines)
+    assert result["log_errors"] == [line.removeprefix("delay-id run: ") for line in lines]
+    # the human summary too
+    code, out, err = _run(capsys, "run", "example1", "--log-dir", full_disk)
+    assert code == 1 and "estimate" in out and "cannot write" in err
+
+
+def test_a_write_error_in_fit_and_compare_keeps_the_results(tmp_path, capsys, monkeypatch, warm):
+    """An injected ENOSPC on every .mcap file: fit and compare print their results, name each
+    failed file in one line, and exit 1."""
+    import errno
+    import json
+
+    from logging_tools import mcap_format
+
+    original = mcap_format.McapEpisodeWriter.__init__
+
+    def failing(self, stream, *args, **kwargs):
+        class Full:
+            def write(self, data):
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+            def __getattr__(self, name):
+                return getattr(stream, name)
+
+        original(self, Full(), *args, **kwargs)
+
+    monkeypatch.setattr(mcap_format.McapEpisodeWriter, "__init__", failing)
+    from recorded_cases import CASES
+
+    case = CASES["fopdt_delay"]
+    model = case.write_model(tmp_path / "model.toml")
+    data = case.write_csv(tmp_path / "run.csv", ts=0.1)
+    code, out, err = _run(capsys, "fit", data, "--model", model, "--json", "--log-dir",
+                          tmp_path / "logs")
+    assert code == 1, err
+    assert json.loads(out)["estimate"]
+    assert "cannot write" in err and ".mcap" in err and len(err.strip().splitlines()) == 1
+    code, out, err = _run(capsys, "compare", "example1", "--estimator", "algorithm_a",
+                          "--seeds", 2, "--out", tmp_path / "cmp", "--log-dir", tmp_path / "cl")
+    assert code == 1
+    assert "algorithm_a" in out and (tmp_path / "cmp" / "results.csv").is_file()
+    assert "cannot write" in err and ".mcap" in err
