@@ -480,6 +480,26 @@ def _run_local(cells: list[Cell], workers: int, bar) -> list[dict]:
     return [results[c.index] for c in cells]
 
 
+#: Ray's switch for clusters of several machines; off, its node address is the loopback's
+_RAY_CLUSTER_SWITCH = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def start_local_ray(workers: int | None = None) -> None:
+    """A Ray cluster on this machine: `workers` CPUs (None: all its cores), bound to 127.0.0.1
+    only (nothing listens on the machine's network address).
+
+    On Linux Ray replaces a loopback node address by the machine's own unless its
+    multi-machine switch is off; a local cluster needs no other machine, so it is switched
+    off (for this process and the cluster's)."""
+    os.environ[_RAY_CLUSTER_SWITCH] = "0"
+    import ray as ray_module
+    from ray._private import ray_constants  # read at import: set it if ray came first
+
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    ray_module.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                    log_to_driver=False, configure_logging=False, _node_ip_address="127.0.0.1")
+
+
 def _run_ray(cells: list[Cell], address: str, bar, workers: int | None = None) -> list[dict]:
     """The cells as Ray tasks, at most `workers` in flight (None: as many as the cluster's
     CPUs). A local cluster (``address`` "local") gets `workers` CPUs, or the machine's, and
@@ -491,9 +511,7 @@ def _run_ray(cells: list[Cell], address: str, bar, workers: int | None = None) -
     started = False
     if not ray_module.is_initialized():
         if address in (None, "", "local"):
-            ray_module.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                            log_to_driver=False, configure_logging=False,
-                            _node_ip_address="127.0.0.1")
+            start_local_ray(workers)
         else:
             ray_module.init(address=address, log_to_driver=False, configure_logging=False)
         started = True

@@ -108,20 +108,28 @@ def test_ray_runs_as_many_cells_at_once_as_asked():
     flight, and that many at some point."""
     import ray
 
-    from estimators.compare import _run_ray, build_cells
+    from estimators.compare import _run_ray, build_cells, start_local_ray
 
     cells = build_cells(["example1"], [("algorithm_a", {}), ("algorithm_b", {}),
                                        ("algorithm_c", {}), ("gradient", {})], 2)
-    for workers in (1, 2):
-        results = _run_ray(cells, "local", None, workers)
+
+    def most_in_flight(results) -> int:
         spans = sorted(r["span"] for r in results)
         events = sorted([(a, 1) for a, _ in spans] + [(b, -1) for _, b in spans])
         in_flight, most = 0, 0
         for _, step in events:
             in_flight += step
             most = max(most, in_flight)
-        assert most == workers, (workers, spans)
-        assert not ray.is_initialized()
+        return most
+
+    start_local_ray(2)
+    try:
+        assert ray.cluster_resources()["CPU"] == 2
+        assert {node["NodeManagerAddress"] for node in ray.nodes()} == {"127.0.0.1"}
+        for workers in (2, 1):
+            assert most_in_flight(_run_ray(cells, "local", None, workers)) == workers
+    finally:
+        ray.shutdown()
 
 
 @pytest.fixture

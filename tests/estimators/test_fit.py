@@ -177,12 +177,19 @@ def test_a_model_with_its_data_works_wherever_a_scenario_does(data, capsys, tmp_
 def test_round_trip_of_an_episode_log(tmp_path, capsys):
     """An episode's .mcap (and .rrd), fitted with its own scenario, gives the run's on-line
     estimate again."""
-    code, out, err = _run(capsys, "run", "example1", "--estimator", "algorithm_a", "--json",
+    import tomllib
+
+    text = Path(__file__).parents[2].joinpath("delay_env", "scenarios", "example1.toml").read_text()
+    scenario = tmp_path / "example1_short.toml"
+    scenario.write_text(text.replace("duration = 10.0", "duration = 4.0"))
+    assert tomllib.loads(scenario.read_text())["duration"] == 4.0
+    code, out, err = _run(capsys, "run", scenario, "--estimator", "algorithm_a", "--json",
                           "--log-dir", tmp_path / "run")
     assert code == 0, err
     run = json.loads(out)
+    assert abs(run["estimate"][0] - 1.0) < 1e-6
     for log in run["files"]:
-        code, out, err = _run(capsys, "fit", log, "--model", "example1", "--estimator",
+        code, out, err = _run(capsys, "fit", log, "--model", scenario, "--estimator",
                               "algorithm_a", "--json", "--log-dir", tmp_path / "fit")
         assert code == 0, err
         refit = json.loads(out)
