@@ -19,7 +19,8 @@ from .scenario_types import Scenario
 
 __all__ = [
     "DelayIdEnv", "action_space_for", "as_action", "make_model", "model_for",
-    "observation_keys", "observation_space_for", "resolve_scenario", "seed_generators",
+    "observation_keys", "observation_space_for", "reset_mask", "resolve_scenario",
+    "seed_generators",
 ]
 
 
@@ -155,6 +156,15 @@ def as_action(action, shape: tuple[int, ...], unknowns) -> np.ndarray:
         raise ValueError(f"action must have shape {shape} (unknowns {unknowns}), "
                          f"got shape {a.shape}")
     return a
+
+
+def reset_mask(opts: dict, num_envs: int) -> np.ndarray:
+    """The sub-envs a vector env's reset starts: ``options["reset_mask"]`` (N,) or all."""
+    mask = opts.get("reset_mask")
+    mask = np.ones(num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if mask.shape != (num_envs,):
+        raise ValueError(f"options['reset_mask'] must have shape ({num_envs},)")
+    return mask
 
 
 def action_error(sc: Scenario, code: float, column: int, value: float) -> ValueError:

@@ -30,6 +30,7 @@ from .env import (
     observation_keys,
     observation_space_for,
     parse_reset_options,
+    reset_mask,
     resolve_scenario,
     seed_generators,
 )
@@ -526,10 +527,7 @@ class RecordedVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options: dict | None = None):
         opts = _parse_options(options, self.model, self.num_envs)
-        mask = opts.get("reset_mask")
-        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if mask.shape != (self.num_envs,):
-            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},)")
+        mask = reset_mask(opts, self.num_envs)
         seed_generators(self._rngs, seed, mask)
         self._guess = opts.get("guess", {})
         segments = opts["segment"]

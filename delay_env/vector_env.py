@@ -18,6 +18,7 @@ from .env import (
     observation_keys,
     observation_space_for,
     parse_reset_options,
+    reset_mask,
     resolve_scenario,
     seed_generators,
 )
@@ -122,10 +123,7 @@ class DelayIdVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options: dict | None = None):
         opts = parse_reset_options(options, self.scenario)
-        mask = opts.get("reset_mask")
-        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if mask.shape != (self.num_envs,):
-            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},)")
+        mask = reset_mask(opts, self.num_envs)
         seed_generators(self._rngs, seed, mask)
         self._guess = opts.get("guess", {})
         # sub-envs outside the mask keep their last observation (as Gymnasium's SyncVectorEnv)

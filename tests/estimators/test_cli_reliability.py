@@ -134,22 +134,11 @@ def test_ray_runs_as_many_cells_at_once_as_asked():
 
 @pytest.fixture
 def full_disk(tmp_path):
-    """A 64 KiB tmpfs (root only; skipped with the reason otherwise): far too small for an
-    episode's logs."""
-    mount_point = tmp_path / "full"
-    mount_point.mkdir()
-    try:
-        result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
-                                 str(mount_point)], capture_output=True, text=True)
-    except OSError as exc:
-        pytest.skip(f"cannot mount a tmpfs: {exc}")
-    if result.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs: {(result.stderr or result.stdout).strip()}")
-    try:
+    """A 64 KiB tmpfs: far too small for an episode's logs."""
+    from disks import small_tmpfs
+
+    with small_tmpfs(tmp_path / "full") as mount_point:
         yield mount_point
-    finally:
-        if subprocess.run(["umount", str(mount_point)], capture_output=True).returncode != 0:
-            subprocess.run(["umount", "--lazy", str(mount_point)], check=True)
 
 
 @pytest.fixture

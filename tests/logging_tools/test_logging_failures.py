@@ -4,7 +4,6 @@ other format's file go on, nothing raises and nothing is printed; ``logger.failu
 from __future__ import annotations
 
 import errno
-import subprocess
 
 import numpy as np
 import pytest
@@ -143,21 +142,10 @@ def test_an_error_that_is_not_an_os_error_still_raises(tmp_path, monkeypatch):
 @pytest.fixture
 def small_tmpfs(tmp_path):
     """A 64 KiB tmpfs mounted on a directory under ``tmp_path`` (root only)."""
-    mount_point = tmp_path / "small_disk"
-    mount_point.mkdir()
-    try:
-        result = subprocess.run(
-            ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mount_point)], capture_output=True, text=True
-        )
-    except OSError as error:  # no mount command
-        pytest.skip(f"cannot mount a tmpfs: {error}")
-    if result.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs: {(result.stderr or result.stdout).strip() or result.returncode}")
-    try:
+    from disks import small_tmpfs as mounted
+
+    with mounted(tmp_path / "small_disk") as mount_point:
         yield mount_point
-    finally:
-        if subprocess.run(["umount", str(mount_point)], capture_output=True).returncode != 0:
-            subprocess.run(["umount", "--lazy", str(mount_point)], check=True)  # files still open
 
 
 def test_a_full_disk_is_recorded_and_the_run_goes_on(small_tmpfs, tmp_path, capfd):
