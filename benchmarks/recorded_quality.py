@@ -24,6 +24,7 @@ error within 2x of its, and their t_c shorter. The last column lists the misses.
     python benchmarks/recorded_quality.py                 # 20 seeds, every cell
     python benchmarks/recorded_quality.py --quick         # 5 seeds, ts 0.01 and 0.1 only
     python benchmarks/recorded_quality.py --cases fopdt_delay --steps 0.01 --noise 0.01
+    python benchmarks/recorded_quality.py --jobs 0            # rows in parallel, one per core
 
 The table is printed and written to ``benchmarks/results/recorded_quality.md`` (``--out``).
 """
@@ -32,9 +33,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -121,6 +124,14 @@ def misses(cells: dict[str, dict]) -> list[str]:
     return out
 
 
+def run_row(name: str, ts: float, noise: float, seeds: int, names: list[str]):
+    """Every estimator on one case x step x noise; returns the cells by estimator."""
+    case = CASES[name]
+    model = load_scenario(case.model_table)
+    recs = recordings(case, ts, noise, seeds)
+    return {est: run_cell(case, model, est, recs) for est in names}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
@@ -130,6 +141,8 @@ def main(argv=None) -> int:
     p.add_argument("--noise", nargs="+", type=float, default=list(NOISE))
     p.add_argument("--estimators", nargs="+", default=list(ESTIMATORS))
     p.add_argument("--out", default=str(DEFAULT_OUT))
+    p.add_argument("--jobs", type=int, default=1,
+                   help="rows computed at once in worker processes (default 1; 0: one per core)")
     args = p.parse_args(argv)
     seeds = 5 if args.quick else args.seeds
     steps = args.steps or ([0.01, 0.1] if args.quick else list(STEPS))
@@ -145,26 +158,24 @@ def main(argv=None) -> int:
     print("\n".join(lines), flush=True)
     reasons = {}
     all_misses = []
-    for name in args.cases:
-        case = CASES[name]
-        model = load_scenario(case.model_table)
-        for ts in steps:
-            for noise in args.noise:
-                recs = recordings(case, ts, noise, seeds)
-                cells = {}
-                for est in args.estimators:
-                    cells[est] = run_cell(case, model, est, recs)
-                    if not cells[est]["applicable"]:
-                        reasons.setdefault((name, est), cells[est]["reason"])
-                miss = misses(cells)
-                if miss:
-                    all_misses.append((name, ts, noise, miss))
-                row = [f"`{name}`", f"{ts:g}", f"{noise:g}"] + [fmt_cell(cells[e]) for e in
-                                                                  args.estimators]
-                row.append("; ".join(miss) or "")
-                line = "| " + " | ".join(row) + " |"
-                lines.append(line)
-                print(line, flush=True)
+    rows = [(name, ts, noise) for name in args.cases for ts in steps for noise in args.noise]
+    jobs = args.jobs or os.cpu_count() or 1
+    with ProcessPoolExecutor(jobs) if jobs > 1 else _InProcess() as pool:
+        futures = [pool.submit(run_row, *row, seeds, args.estimators) for row in rows]
+        for (name, ts, noise), future in zip(rows, futures):
+            cells = future.result()
+            for est, cell in cells.items():
+                if not cell["applicable"]:
+                    reasons.setdefault((name, est), cell["reason"])
+            miss = misses(cells)
+            if miss:
+                all_misses.append((name, ts, noise, miss))
+            row = [f"`{name}`", f"{ts:g}", f"{noise:g}"] + [fmt_cell(cells[e]) for e in
+                                                              args.estimators]
+            row.append("; ".join(miss) or "")
+            line = "| " + " | ".join(row) + " |"
+            lines.append(line)
+            print(line, flush=True)
     lines += ["", "Not applicable:", ""]
     lines += [f"- `{est}` on `{name}`: {reason}" for (name, est), reason in sorted(reasons.items())]
     lines += ["", f"Cells missing a target: {len(all_misses)}."]
@@ -173,6 +184,27 @@ def main(argv=None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text, encoding="utf-8")
     return 0
+
+
+class _InProcess:
+    """The executor interface in this process (``--jobs 1``): each row runs when it is read."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        return _Deferred(fn, args)
+
+
+class _Deferred:
+    def __init__(self, fn, args):
+        self.fn, self.args = fn, args
+
+    def result(self):
+        return self.fn(*self.args)
 
 
 if __name__ == "__main__":
