@@ -42,6 +42,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .jit import kernel
 from .scenario_types import Entry, Scenario
 
 # --- int segments ------------------------------------------------------------------------
@@ -410,12 +411,12 @@ class OutputLayout:
 # =========================================================================================
 # Compiled kernels
 # =========================================================================================
-_jit = nb.njit(cache=True, nogil=True, fastmath=False)
+_jit = kernel(fastmath=False)
 # Hot helpers run without numba's reference counting: a call to a compiled function would
 # otherwise increment and decrement the count of each of its array arguments (atomic operations
 # that cost more than the arithmetic). They allocate nothing, so they need none.
-_hot = nb.njit(cache=True, nogil=True, fastmath=False, _nrt=False)
-_hot_inline = nb.njit(cache=True, nogil=True, fastmath=False, _nrt=False, inline="always")
+_hot = kernel(fastmath=False, _nrt=False)
+_hot_inline = kernel(fastmath=False, _nrt=False, inline="always")
 
 # Hot-path convention: a vector argument is a 1-D buffer and an offset (``buf, off``), never a
 # slice. Every array view costs an atomic reference-count increment and decrement in numba's
@@ -2214,7 +2215,7 @@ def batch_outcome(out, stepping, kstep, n_steps):
     return rewards, terminations, truncations, done, first_bad, any_terminated, any_done
 
 
-@nb.njit(cache=True, nogil=True, fastmath=False, inline="always")
+@kernel(fastmath=False, inline="always")
 def _checked_output(mask, theta, pi, pf):
     """(out, refused): the (N, width) output rows, uninitialised, and whether an action is
     refused; then out is NaN but for the code columns `_validate` sets."""
@@ -2245,7 +2246,7 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G
     return out
 
 
-@nb.njit(cache=True, nogil=True, parallel=True)
+@kernel(parallel=True)
 def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G0, GI0):
     """`step_envs` with the sub-envs spread over the cores (large batches); it allocates its
     own scratch per block (G0 and GI0 are not used)."""

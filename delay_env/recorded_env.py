@@ -15,7 +15,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
-import numba as nb
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -34,6 +33,7 @@ from .env import (
     resolve_scenario,
     seed_generators,
 )
+from .jit import kernel
 from .plant import draw_guesses
 from .recorded import RecordedEpisode, bind, find_segments
 from .recording import Recording, load_recording
@@ -86,7 +86,7 @@ def load_data(model: Scenario, data=None, columns=None) -> list[Recording]:
     return recordings
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel()
 def _step_histories(idx, ks, xs, slopes, thetas, hist, sigs, pi, pf, out, work):
     """For each sub-env idx[a]: store its sample ks[a] (x = xs[a], x' = slopes[a]) in its
     history, then Delta(t_k, theta_a) (32) at its action thetas[a] into out[a] (n,)."""

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
@@ -24,18 +23,19 @@ from delay_env.core import (
     _fseg,
     _iseg,
     history_prefix_at,
+    history_push_at,
     history_value_at,
     input_prefix_at,
     input_value_at,
-    history_push_at,
     param_values_at,
     residual_and_jacobian_at,
     term_segments,
 )
+from delay_env.jit import kernel
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 # no reference counting in the per-sub-env helpers (see `delay_env.core`)
-_hot = nb.njit(cache=True, nogil=True, _nrt=False)
+_hot = kernel(_nrt=False)
 
 LAW_A, LAW_B, LAW_C = 0, 1, 2
 EXPLICIT, IMPLICIT, SATURATED = 0, 1, 2

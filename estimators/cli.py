@@ -218,13 +218,19 @@ def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None
 
 
 # -- subcommands -----------------------------------------------------------------------------
-def cmd_fit(args) -> int:
-    from delay_env.env import resolve_scenario
-
+def _estimator_options(args) -> tuple[dict, dict]:
+    """``--set`` and ``--guess`` parsed, and checked against the estimator and its unknowns."""
     params = parse_assignments(args.set, "--set")
     guess = parse_assignments(args.guess, "--guess")
     check_estimator_params(args.estimator, params)
     check_guesses(guess)
+    return params, guess
+
+
+def cmd_fit(args) -> int:
+    from delay_env.env import resolve_scenario
+
+    params, guess = _estimator_options(args)
     columns = parse_columns(args.columns)
     model = resolve_scenario(args.model)
     if args.data is None and model.data is None:
@@ -236,10 +242,7 @@ def cmd_fit(args) -> int:
 def cmd_run(args) -> int:
     from delay_env.env import resolve_scenario
 
-    params = parse_assignments(args.set, "--set")
-    guess = parse_assignments(args.guess, "--guess")
-    check_estimator_params(args.estimator, params)
-    check_guesses(guess)
+    params, guess = _estimator_options(args)
     sc = resolve_scenario(args.scenario)
     if sc.data is not None:  # a model with its data: fit it
         return _fit_and_report(None, sc, args, estimator=args.estimator, params=params,

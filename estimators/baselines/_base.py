@@ -15,20 +15,20 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
+from delay_env.jit import kernel
 from delay_env.recorded import fill_recorded_pasts, recorded_past_points
 from delay_env.resources import history_cause, require_memory
-from delay_env.signals import pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
+from delay_env.signals import pack_signals, signal_capacity
 
 from ..base import Estimator, NotApplicable, check_finite
 
 __all__ = ["BaselineEstimator", "push_observation", "check_positive"]
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 
 
 @_jit

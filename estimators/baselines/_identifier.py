@@ -27,17 +27,17 @@ term), so the swapping identity holds step by step.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
 from delay_env.core import D_P_, _dim, residual_and_jacobian
+from delay_env.jit import kernel
 
 from ._base import push_observation
 
 __all__ = ["identifier_update", "model_rhs", "GRADIENT", "LEAST_SQUARES"]
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 
 GRADIENT, LEAST_SQUARES = 0, 1
 

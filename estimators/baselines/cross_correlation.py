@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
 from delay_env.core import D_P_, _dim, input_value, residual_and_jacobian
+from delay_env.jit import kernel
 
 from ..base import register
 from ._base import BaselineEstimator, check_positive, push_observation
@@ -22,7 +22,7 @@ from ._structure import input_delay_structure
 
 __all__ = ["CrossCorrelation"]
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 
 
 @_jit

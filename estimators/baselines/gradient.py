@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from typing import Any, Iterable
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
 from delay_env.core import D_P_, _dim, input_value, residual_and_jacobian
+from delay_env.jit import kernel
 
 from ..base import NotApplicable, register
 from ._base import BaselineEstimator, check_positive, push_observation
@@ -25,7 +25,7 @@ from ._structure import input_delay_structure
 
 __all__ = ["GradientDelay"]
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 
 #: P never exceeds this multiple of P_0 (forgetting while u' = 0 would wind it up)
 P_CAP = 1e6

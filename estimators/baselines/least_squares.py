@@ -17,18 +17,18 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable
 
-import numba as nb
 import numpy as np
 
 from delay_env import core
 from delay_env.core import D_P_, _dim, residual_and_jacobian
+from delay_env.jit import kernel
 
 from ..base import register
 from ._base import BaselineEstimator, check_positive, push_observation
 
 __all__ = ["LeastSquares"]
 
-_jit = nb.njit(cache=True, nogil=True)
+_jit = kernel()
 
 #: largest product grid over several delays (points per delay shrink to fit)
 MAX_GRID = 2000

@@ -1,0 +1,58 @@
+"""Kernels compile once per argument type, not once per constant value (`delay_env.jit`)."""
+
+import importlib
+
+import numba as nb
+import pytest
+from numba.core.dispatcher import Dispatcher
+
+from delay_env.jit import literal_specialisations, typed_by_type
+
+KERNEL_MODULES = (
+    "delay_env.core",
+    "delay_env.recorded_env",
+    "estimators._sliding_kernels",
+    "estimators.baselines._base",
+    "estimators.baselines._identifier",
+    "estimators.baselines.cross_correlation",
+    "estimators.baselines.gradient",
+    "estimators.baselines.least_squares",
+)
+
+
+def _callee(a, k, flag):
+    return a + k if flag else a - k
+
+
+def _pair(wrap):
+    callee = wrap(nb.njit(_callee))
+
+    @nb.njit
+    def caller(a):
+        return callee(a, 0, True) + callee(a, 1, False) + callee(a, 2, True)
+
+    assert caller(1.0) == (1.0 + 0) + (1.0 - 1) + (1.0 + 2)
+    return callee
+
+
+def test_numba_still_specialises_plain_callees_on_constants():
+    """The reason for `delay_env.jit`: without it, three calls compile three callees."""
+    callee = _pair(lambda d: d)
+    assert len(callee.signatures) == 3
+    assert len(literal_specialisations([callee])) == 3
+
+
+def test_a_kernel_compiles_once_for_every_constant():
+    """If a numba release stops asking `get_call_template`, this fails (literals return)."""
+    callee = _pair(typed_by_type)
+    assert literal_specialisations([callee]) == []
+    assert len(callee.signatures) == 1
+
+
+@pytest.mark.parametrize("name", KERNEL_MODULES)
+def test_every_kernel_of_the_project_is_made_by_kernel(name):
+    module = importlib.import_module(name)
+    plain = [attr for attr, obj in vars(module).items()
+             if isinstance(obj, Dispatcher) and obj.__module__ == name
+             and "get_call_template" not in vars(obj)]
+    assert plain == [], f"{name}: compiled with numba.njit directly: {plain}"
