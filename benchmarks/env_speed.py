@@ -35,10 +35,7 @@ import delay_env
 TARGET_SINGLE = 1.0
 TARGET_VECTOR = 0.5
 
-REFERENCE = [
-    Path(__file__).resolve().parents[1] / "tests" / "data" / "example1_exact.json",
-    Path(__file__).resolve().parents[2] / "shared" / "reference" / "example1_exact.json",
-]
+REFERENCE = Path(__file__).resolve().parents[1] / "tests" / "data" / "example1_exact.json"
 
 
 def rate_single(env, action, seconds: float, warmup: int = 2000) -> float:
@@ -93,9 +90,9 @@ def rate_vector(venv, actions, seconds: float, episode_steps: int | None,
 
 def example1_accuracy() -> tuple[float, float]:
     """(|x(10) - exact|, x(10)) through gym.make("delay_env/Example1-v0") at its dt = 1e-3."""
-    path = next((p for p in REFERENCE if p.exists()), None)
-    if path is None:
-        raise FileNotFoundError("example1_exact.json: not in tests/data nor ../shared/reference")
+    path = REFERENCE
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: the exact solution of Example 1 is missing")
     exact = {float(v["t"]): float(v["x"]) for v in json.loads(path.read_text())["values"]}[10.0]
     env = gym.make("delay_env/Example1-v0")
     obs, info = env.reset(seed=0)

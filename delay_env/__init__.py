@@ -3,7 +3,7 @@
 The plants of Drakunov, Perruquetti, Richard and Belkoura, "Delay identification in time-delay
 systems using variable structure observers" (Annual Reviews in Control 30(2), 2006): discrete
 (17), per-equation (44), time-varying (22) and distributed (18, 21) delays with a known forcing
-(Remark 1), described by scenario files (``SCENARIOS.md``).
+(Remark 1), described by scenario files (``docs/scenarios.md``).
 
 Importing the package registers ``delay_env/Example1-v0``, ``delay_env/Example2-v0``,
 ``delay_env/Example3-v0``, ``delay_env/DelayID-v0`` (kwarg ``scenario=``) and

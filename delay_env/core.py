@@ -4,7 +4,7 @@ Everything here is a numba-compiled function over flat arrays, so that one call 
 batch (leading axis N; the single environment is N = 1) and per-step Python overhead stays at a
 few array constructions.
 
-The plant (``SCENARIOS.md``)::
+The plant (``docs/scenarios.md``)::
 
     x'(t) = sum_terms   A(t) x(t - d_j(t)) + B(t) u(t - d_j(t))            (17), (22), (44)
           + sum_kernels int_lo^hi w(xi) [A x(t - xi) + B u(t - xi)] dxi    (18), (21)

@@ -184,7 +184,7 @@ class DelayIdEnv(gym.Env):
 
     ## Description
 
-    The plant of a scenario file (``SCENARIOS.md``) is simulated on the dt grid::
+    The plant of a scenario file (``docs/scenarios.md``) is simulated on the dt grid::
 
         x'(t) = sum_i A_i x(t - h_i(t)) + B_i u(t - h_i(t))                      (17), (22), (44)
               + sum_k int_lo^hi w_k(xi) [A_k x(t - xi) + B_k u(t - xi)] dxi       (18), (21)

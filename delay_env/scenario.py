@@ -1,7 +1,7 @@
 """Load and validate scenario files; write a `Scenario` back as a TOML-shaped dict.
 
 A scenario is one TOML file that says everything about one identification task (the format is
-``SCENARIOS.md``). `load_scenario` reads one from a built-in name, a path or an already-parsed
+``docs/scenarios.md``). `load_scenario` reads one from a built-in name, a path or an already-parsed
 dict, checks all of it, and returns an immutable `Scenario` (``scenario_types.py``); a bad file
 raises `ScenarioError`, and nothing else:
 
@@ -27,7 +27,7 @@ Sources
 `Scenario.origin` is ``"builtin:NAME"``, the path as given, or ``"<dict>"``; `Scenario.source`
 is the file's text (empty for a dict). Neither takes part in ``==``.
 
-Defaults and rules beyond ``SCENARIOS.md``
+Defaults and rules beyond ``docs/scenarios.md``
 ------------------------------------------
 Top level
     ``name`` matches ``[A-Za-z0-9_.-]+``, is at most 128 characters and is not made of dots only

@@ -1,4 +1,4 @@
-"""The validated, immutable form of a scenario file (``SCENARIOS.md``).
+"""The validated, immutable form of a scenario file (``docs/scenarios.md``).
 
 `delay_env.scenario.load_scenario` turns a TOML file, a built-in name or a parsed dict into a
 `Scenario`; everything downstream (signals, the simulation core, the environments, the
@@ -223,7 +223,7 @@ class Unknown:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario (``SCENARIOS.md``). Immutable; build it with `load_scenario`."""
+    """A validated scenario (``docs/scenarios.md``). Immutable; build it with `load_scenario`."""
 
     name: str
     dt: float

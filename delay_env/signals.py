@@ -7,7 +7,7 @@ An input is realised once per episode from the episode's random generator into a
     u_m(t) = c_m + sum_k a_mk sin(omega_mk t + phi_mk) + level_m(t)
 
 where level_m is piecewise constant: 0 before its first jump, then the value of the last jump at or
-before t. Every input kind of ``SCENARIOS.md`` is this one form:
+before t. Every input kind of ``docs/scenarios.md`` is this one form:
 
 - ``zero``: nothing; ``constant``: c; ``step``: one jump at ``at``;
 - ``multisine``: the given sines;

@@ -1,8 +1,8 @@
 """The paper's figures 2-7 and 9-12, regenerated with Algorithm A on the built-in examples.
 
-Drakunov, Perruquetti, Richard and Belkoura (2006), section 8. Only the captions of the
-published figures survive (``PAPER_NOTES.md``); each PNG here carries the paper's caption and
-the settings that produced it:
+Drakunov, Perruquetti, Richard and Belkoura (2006), section 8. The published figures are
+known here by their captions; each PNG carries the paper's caption and the settings that
+produced it:
 
 - Example 1 (eq. 62, law 63): Algorithm A with the paper's explicit Euler-and-sign step and
   L = 0.3, the plant integrated by explicit Euler as in the paper; initial estimates 0.8

@@ -7,7 +7,7 @@ theta (delays, matrix parameters, kernel weights):
     d theta_c / dt  = -L_c < d Delta / d theta_c, sign(Delta) >                        (36)
 
 with d Delta / d h_i = g_i = A_i x'(t - h_i) + B_i u'(t - h_i) (35) for a delay and
-d Delta / d a = -x_l(t - h) for an entry a of A (Example 3's law, ``PAPER_NOTES.md``).
+d Delta / d a = -x_l(t - h) for an entry a of A (Example 3's law, docs/estimators.md).
 
 - `AlgorithmA` (36): the vector sign of Delta, for delays and parameters.
 - `AlgorithmB` (45)-(49): one copy h_ij of each delay per equation j, each driven by its own

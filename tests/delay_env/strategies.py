@@ -1,4 +1,4 @@
-"""Hypothesis strategies for scenario dicts (the TOML structure of ``SCENARIOS.md``).
+"""Hypothesis strategies for scenario dicts (the TOML structure of ``docs/scenarios.md``).
 
 `valid_scenario_dicts` draws dicts that `delay_env.scenario.load_scenario` accepts, covering every
 form of the format: constant, sine and table parameters (as coefficients and as delays), scalar

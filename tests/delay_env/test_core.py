@@ -44,7 +44,6 @@ from reference_solutions import (
 )
 
 DATA = Path(__file__).parents[1] / "data" / "example1_exact.json"
-SHARED = Path(__file__).parents[2].parent / "shared" / "reference" / "example1_exact.json"
 
 
 # =========================================================================================
@@ -84,13 +83,6 @@ def grid_errors(scenario: dict, ref, dts, *, every: float, t_end: float, method=
 # =========================================================================================
 # Example 1 against its exact solution
 # =========================================================================================
-def test_reference_copy_matches_shared():
-    """tests/data/example1_exact.json is a copy of ../shared/reference/example1_exact.json."""
-    if not SHARED.exists():
-        pytest.skip(f"no shared reference beside the repository ({SHARED})")
-    assert json.loads(DATA.read_text()) == json.loads(SHARED.read_text())
-
-
 def test_reference_values_follow_their_formula():
     """The reference's values are its own formula (the inverse Laplace transform of
     1/(s - a0 - a1 e^{-sh}), a finite sum for t < infinity), recomputed here with mpmath at

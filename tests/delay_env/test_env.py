@@ -1,9 +1,9 @@
 """`DelayIdEnv` as a Gymnasium environment: registration, API conformance, seeding, errors,
 divergence, reward, rendering and memory.
 
-The environment contract is ``DESIGN.md`` (Contracts: Environments). Every check drives the
-env through its public API (``gym.make`` or the class) and compares with what the contract
-says, computed independently where there is something to compute.
+The environment contract is the README's (Using it) and the env's docstring. Every check
+drives the env through its public API (``gym.make`` or the class) and compares with what the
+contract says, computed independently where there is something to compute.
 """
 
 from __future__ import annotations

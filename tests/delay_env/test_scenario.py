@@ -37,7 +37,7 @@ try:
 except ImportError:  # tests/ is not a package: pytest puts this folder on sys.path
     from strategies import valid_scenario_dicts
 
-# The example of SCENARIOS.md, verbatim.
+# The example of docs/scenarios.md, verbatim.
 EXAMPLE1_DOC = """
 name = "example1"
 description = "x'(t) = a0 x(t) + a1 x(t - h); Drakunov et al. 2006, Example 1"

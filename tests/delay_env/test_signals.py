@@ -1,7 +1,7 @@
-"""Known signals: every input kind of ``SCENARIOS.md``, time-varying parameters, and the
+"""Known signals: every input kind of ``docs/scenarios.md``, time-varying parameters, and the
 compiled core's view of them.
 
-Each input kind is checked against its formula (written out here from ``SCENARIOS.md``, not
+Each input kind is checked against its formula (written out here from ``docs/scenarios.md``, not
 taken from the implementation), its derivative against central differences, its determinism
 from the seed, ``past``, and the kind's own promise (``smooth_random`` bounded by its amplitude,
 ``piecewise_constant`` jumping on the dt grid). The core's input (the observed u, u' and the
@@ -61,7 +61,7 @@ def realise(name_or_table, seed=0, *, duration=5.0, dt=DT):
 
 
 def expected(name: str, sig, t: np.ndarray):
-    """u(t) and u'(t), shape (len(t), p), from SCENARIOS.md's definition of each kind (the
+    """u(t) and u'(t), shape (len(t), p), from docs/scenarios.md's definition of each kind (the
     random kinds' drawn constants read from the realised signal)."""
     tt = t[:, None]
     if name == "zero":
