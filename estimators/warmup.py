@@ -13,7 +13,7 @@ from typing import TextIO
 __all__ = ["COLD_COMPILE", "is_cold", "ensure_compiled"]
 
 #: what the first run costs, measured with an empty cache on a 2-core machine (README)
-COLD_COMPILE = "about 3 1/2 minutes on 2 cores"
+COLD_COMPILE = "up to about 3 1/2 minutes on 2 cores"
 #: seconds between two "still compiling" lines
 HEARTBEAT = 30.0
 
