@@ -32,6 +32,7 @@ The table is printed and written to ``benchmarks/results/recorded_quality.md`` (
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import platform
@@ -160,10 +161,11 @@ def main(argv=None) -> int:
     all_misses = []
     rows = [(name, ts, noise) for name in args.cases for ts in steps for noise in args.noise]
     jobs = args.jobs or os.cpu_count() or 1
-    with ProcessPoolExecutor(jobs) if jobs > 1 else _InProcess() as pool:
-        futures = [pool.submit(run_row, *row, seeds, args.estimators) for row in rows]
-        for (name, ts, noise), future in zip(rows, futures):
-            cells = future.result()
+    columns = [list(c) for c in zip(*rows)] + [[seeds] * len(rows), [args.estimators] * len(rows)]
+    with ProcessPoolExecutor(jobs) if jobs > 1 else contextlib.nullcontext() as pool:
+        # both maps yield the rows in order, each as soon as it is done (the builtin lazily)
+        results = pool.map(run_row, *columns) if pool else map(run_row, *columns)
+        for (name, ts, noise), cells in zip(rows, results):
             for est, cell in cells.items():
                 if not cell["applicable"]:
                     reasons.setdefault((name, est), cell["reason"])
@@ -184,27 +186,6 @@ def main(argv=None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text, encoding="utf-8")
     return 0
-
-
-class _InProcess:
-    """The executor interface in this process (``--jobs 1``): each row runs when it is read."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def submit(self, fn, *args):
-        return _Deferred(fn, args)
-
-
-class _Deferred:
-    def __init__(self, fn, args):
-        self.fn, self.args = fn, args
-
-    def result(self):
-        return self.fn(*self.args)
 
 
 if __name__ == "__main__":
