@@ -85,7 +85,9 @@ def _cells(table):
         tc = g["t_converged"].to_numpy(dtype=float)
         conv = np.isfinite(tc)
         out[scenario, estimator] = {
-            "na": False, "conv": int(conv.sum()), "n": int(len(g)),
+            "na": False,
+            "conv": int(conv.sum()),
+            "n": int(len(g)),
             "t": float(np.median(tc[conv])) if conv.any() else math.nan,
             "err": float(np.nanmedian(g["final_error"].to_numpy(dtype=float))),
             "sps": float(np.nanmedian(g["steps_per_second"].to_numpy(dtype=float))),
@@ -95,8 +97,10 @@ def _cells(table):
 
 def main_table(table, scenarios, names) -> tuple[list[str], dict]:
     cells = _cells(table)
-    lines = ["| scenario | " + " | ".join(names) + " | best |",
-             "|---|" + "---|" * len(names) + "---|"]
+    lines = [
+        "| scenario | " + " | ".join(names) + " | best |",
+        "|---|" + "---|" * len(names) + "---|",
+    ]
     reasons: dict[str, dict[str, list[str]]] = {}
     winners = {}
     for sc in scenarios:
@@ -111,11 +115,12 @@ def main_table(table, scenarios, names) -> tuple[list[str], dict]:
                 row.append("n/a")
                 text = " ".join(c["reason"].split())
                 if text.startswith(name + ": "):
-                    text = text[len(name) + 2:]
+                    text = text[len(name) + 2 :]
                 reasons.setdefault(name, {}).setdefault(text, []).append(sc)
                 continue
-            row.append(f"{c['conv']}/{c['n']}, {_fmt(c['t'])} s, {_fmt(c['err'])}, "
-                       f"{_fmt(c['sps'])}/s")
+            row.append(
+                f"{c['conv']}/{c['n']}, {_fmt(c['t'])} s, {_fmt(c['err'])}, {_fmt(c['sps'])}/s"
+            )
             if c["conv"] * 2 >= c["n"]:
                 good.append((c["t"], c["err"], name))
         if good:
@@ -126,8 +131,10 @@ def main_table(table, scenarios, names) -> tuple[list[str], dict]:
             row.append("none")
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
-    lines.append("Each cell: converged seeds, median t_conv, median final error (normalised by the "
-                 "range), estimator steps per second (batched). n/a reasons:")
+    lines.append(
+        "Each cell: converged seeds, median t_conv, median final error (normalised by the "
+        "range), estimator steps per second (batched). n/a reasons:"
+    )
     lines.append("")
     for name in names:
         for reason, where in reasons.get(name, {}).items():
@@ -137,8 +144,11 @@ def main_table(table, scenarios, names) -> tuple[list[str], dict]:
 
 def per_scenario_summary(cells, scenarios, names) -> list[str]:
     """Who is fastest, most accurate and cheapest (among the convergers) per scenario."""
-    lines = ["| scenario | fastest (median t_conv) | most accurate (median final error) | "
-             "cheapest converging (steps/s) |", "|---|---|---|---|"]
+    lines = [
+        "| scenario | fastest (median t_conv) | most accurate (median final error) | "
+        "cheapest converging (steps/s) |",
+        "|---|---|---|---|",
+    ]
     for sc in scenarios:
         ok = [(n, cells[sc, n]) for n in names if (sc, n) in cells and not cells[sc, n]["na"]]
         conv = [(n, c) for n, c in ok if c["conv"] * 2 >= c["n"]]
@@ -157,9 +167,11 @@ def multi_delay_cost(seeds: int, quick: bool) -> list[str]:
     if quick:
         sc = dataclasses.replace(sc, duration=5.0)
     t = compare([sc], ["multi_delay"], seeds, grid={"m": list(M_VALUES)}, progress=False)
-    lines = [f"| m | steps/s (batched, {seeds} seeds) | us per sub-env step (batched) | "
-             "us per step (N = 1) | converged | median final error |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"| m | steps/s (batched, {seeds} seeds) | us per sub-env step (batched) | "
+        "us per step (N = 1) | converged | median final error |",
+        "|---|---|---|---|---|---|",
+    ]
     single = dataclasses.replace(sc, duration=min(sc.duration, 2.0))
     for m in M_VALUES:
         g = t[t["params"] == json.dumps({"m": m})]
@@ -170,11 +182,16 @@ def multi_delay_cost(seeds: int, quick: bool) -> list[str]:
             best = min(best, b.estimator_seconds / b.times.size)
         conv = int(np.isfinite(g["t_converged"]).sum())
         sps = float(g["steps_per_second"].median())
-        lines.append(f"| {m} | {_fmt(sps)} | {1e6 / sps:.1f} | {best * 1e6:.1f} | "
-                     f"{conv}/{len(g)} | {_fmt(float(g['final_error'].median()))} |")
-    lines += ["", "The batched column is the cost of the update law (m delayed lookups per step, an "
-              "m x m least-squares gain); at N = 1 the fixed per-call overhead of a Python step "
-              "(a few tens of microseconds) dominates."]
+        lines.append(
+            f"| {m} | {_fmt(sps)} | {1e6 / sps:.1f} | {best * 1e6:.1f} | "
+            f"{conv}/{len(g)} | {_fmt(float(g['final_error'].median()))} |"
+        )
+    lines += [
+        "",
+        "The batched column is the cost of the update law (m delayed lookups per step, an "
+        "m x m least-squares gain); at N = 1 the fixed per-call overhead of a Python step "
+        "(a few tens of microseconds) dominates.",
+    ]
     return lines
 
 
@@ -185,8 +202,15 @@ def warm_up(names) -> None:
         sc = dataclasses.replace(load_scenario(sc_name), duration=d)
         compare([sc], names, 1, progress=False)
     fam = dataclasses.replace(load_scenario(scenario_path("family_joint")), duration=0.05)
-    compare([fam, dataclasses.replace(load_scenario(scenario_path("family_input_delay")),
-                                      duration=0.05)], names, 1, progress=False)
+    compare(
+        [
+            fam,
+            dataclasses.replace(load_scenario(scenario_path("family_input_delay")), duration=0.05),
+        ],
+        names,
+        1,
+        progress=False,
+    )
 
 
 def main(argv=None) -> int:
@@ -195,8 +219,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="4 seeds, episodes of at most 5 s")
     parser.add_argument("--scenarios", nargs="+", default=list(EXAMPLES + FAMILIES))
     parser.add_argument("--estimators", nargs="+", default=estimators.available())
-    parser.add_argument("--workers", type=int, default=1,
-                        help="local processes (timings are cleaner with 1)")
+    parser.add_argument(
+        "--workers", type=int, default=1, help="local processes (timings are cleaner with 1)"
+    )
     parser.add_argument("--ray", nargs="?", const="local", default=None)
     parser.add_argument("--out", default=str(HERE / "results" / "comparison.md"))
     parser.add_argument("--results", default=None, help="also write compare()'s outputs there")
@@ -211,8 +236,9 @@ def main(argv=None) -> int:
         scenarios.append(sc)
     warm_up(names)
     start = time.perf_counter()
-    table = compare(scenarios, names, seeds, workers=args.workers, ray=args.ray,
-                    out=args.results, progress=True)
+    table = compare(
+        scenarios, names, seeds, workers=args.workers, ray=args.ray, out=args.results, progress=True
+    )
     wall = time.perf_counter() - start
     order = [sc.name for sc in scenarios]
     body, info = main_table(table, order, names)

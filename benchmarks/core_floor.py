@@ -33,8 +33,12 @@ def _hermite(hist, i, k, s, inv_dt, dt, mask):
     a, b = j & mask, (j + 1) & mask
     t2 = tau * tau
     t3 = t2 * tau
-    return ((2 * t3 - 3 * t2 + 1) * hist[a, i, H_X, 0] + (t3 - 2 * t2 + tau) * dt * hist[a, i, H_XDR, 0]
-            + (-2 * t3 + 3 * t2) * hist[b, i, H_X, 0] + (t3 - t2) * dt * hist[b, i, H_XDL, 0])
+    return (
+        (2 * t3 - 3 * t2 + 1) * hist[a, i, H_X, 0]
+        + (t3 - 2 * t2 + tau) * dt * hist[a, i, H_XDR, 0]
+        + (-2 * t3 + 3 * t2) * hist[b, i, H_X, 0]
+        + (t3 - t2) * dt * hist[b, i, H_XDL, 0]
+    )
 
 
 @nb.njit(nogil=True)
@@ -68,7 +72,9 @@ def example1_step(theta, hist, kstep, a0, a1, h, dt, low, high):
         hist[nb_, i, H_XDR, 0] = d1
         kstep[i] = k + 1
         estimate = theta[i, 0]
-        residual = d1 - (a0 * x1 + a1 * _hermite(hist, i, k + 1, t + dt - estimate, inv_dt, dt, mask))
+        residual = d1 - (
+            a0 * x1 + a1 * _hermite(hist, i, k + 1, t + dt - estimate, inv_dt, dt, mask)
+        )
         error = abs(estimate - h)
         out[i, 0] = x1
         out[i, 1] = d1
@@ -99,8 +105,19 @@ def main(argv=None) -> None:
     mask = np.ones(N, dtype=bool)
 
     def generic():
-        return plant._step(mask, estimates, plant.hist, plant.kstep, plant.sigs, plant.pi, plant.pf,
-                           plant.noise, 0, plant.work, *plant._shared)
+        return plant._step(
+            mask,
+            estimates,
+            plant.hist,
+            plant.kstep,
+            plant.sigs,
+            plant.pi,
+            plant.pf,
+            plant.noise,
+            0,
+            plant.work,
+            *plant._shared,
+        )
 
     hand_hist, hand_k = start_hist.copy(), start_k.copy()
 
@@ -111,8 +128,16 @@ def main(argv=None) -> None:
     worst = 0.0
     for _ in range(args.steps):
         rows, ours = generic(), hand()
-        theirs = np.stack([rows[:, lay.x][:, 0], rows[:, lay.xdot][:, 0], rows[:, lay.residual][:, 0],
-                           rows[:, lay.error][:, 0], rows[:, lay.reward]], axis=1)
+        theirs = np.stack(
+            [
+                rows[:, lay.x][:, 0],
+                rows[:, lay.xdot][:, 0],
+                rows[:, lay.residual][:, 0],
+                rows[:, lay.error][:, 0],
+                rows[:, lay.reward],
+            ],
+            axis=1,
+        )
         worst = max(worst, float(np.max(np.abs(theirs - ours) / (1.0 + np.abs(ours)))))
 
     def best_ns(step, hist, kstep):
@@ -128,13 +153,17 @@ def main(argv=None) -> None:
 
     generic_ns = best_ns(generic, plant.hist, plant.kstep)
     hand_ns = best_ns(hand, hand_hist, hand_k)
-    print(f"## Batch step: generic core vs a kernel written for Example 1 (N = {N}, thread CPU time, "
-          f"best of {args.repeats} x {args.steps} steps)\n")
+    print(
+        f"## Batch step: generic core vs a kernel written for Example 1 (N = {N}, thread CPU time, "
+        f"best of {args.repeats} x {args.steps} steps)\n"
+    )
     print("| kernel | ns / sub-env step | ratio to the hand kernel |")
     print("|---|---:|---:|")
     print(f"| generic core (`step_envs`) | {generic_ns:.0f} | {generic_ns / hand_ns:.1f}x |")
     print(f"| hand-written Example 1 | {hand_ns:.0f} | 1.0x |")
-    print(f"\nLargest relative difference of x, x', residual, error, reward over the window: {worst:.1e}")
+    print(
+        f"\nLargest relative difference of x, x', residual, error, reward over the window: {worst:.1e}"
+    )
 
 
 if __name__ == "__main__":

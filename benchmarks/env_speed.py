@@ -58,8 +58,9 @@ def rate_single(env, action, seconds: float, warmup: int = 2000) -> float:
             return steps / elapsed
 
 
-def rate_vector(venv, actions, seconds: float, episode_steps: int | None,
-                warmup: int = 20) -> float:
+def rate_vector(
+    venv, actions, seconds: float, episode_steps: int | None, warmup: int = 20
+) -> float:
     """Env-steps per second of a vector env (N per call) under constant actions.
 
     `episode_steps`: reset the whole batch explicitly after that many steps instead of relying
@@ -133,23 +134,35 @@ def main(argv=None) -> None:
     def row(name, n, ours, theirs, target):
         ratio = ours / theirs
         met = "yes" if ratio >= target else "no"
-        return (f"| {name} | {n} | {ours:,.0f} | {theirs:,.0f} | {ratio:.2f}x | "
-                f">= {target:.1f}x | {met} |")
+        return (
+            f"| {name} | {n} | {ours:,.0f} | {theirs:,.0f} | {ratio:.2f}x | "
+            f">= {target:.1f}x | {met} |"
+        )
 
     print(f"## Environment speed (best of {args.repeats} x {args.seconds:g} s per measurement)")
     print()
-    print(f"Python {platform.python_version()}, numpy {np.__version__}, "
-          f"gymnasium {gym.__version__}, delay_env {delay_env.__version__}, "
-          f"{os.cpu_count()} CPUs, {platform.machine()}")
+    print(
+        f"Python {platform.python_version()}, numpy {np.__version__}, "
+        f"gymnasium {gym.__version__}, delay_env {delay_env.__version__}, "
+        f"{os.cpu_count()} CPUs, {platform.machine()}"
+    )
     print()
     print("| env | N | steps/s | CartPole-v1 steps/s | ratio | target | met |")
     print("|---|---|---|---|---|---|---|")
-    print(row("DelayIdEnv `gym.make(\"delay_env/Example1-v0\")`", 1, ours_1, cart_1, TARGET_SINGLE))
-    print(row("DelayIdVectorEnv `gym.make_vec(\"delay_env/Example1-v0\")`", N, ours_n, cart_n,
-              TARGET_VECTOR))
+    print(row('DelayIdEnv `gym.make("delay_env/Example1-v0")`', 1, ours_1, cart_1, TARGET_SINGLE))
+    print(
+        row(
+            'DelayIdVectorEnv `gym.make_vec("delay_env/Example1-v0")`',
+            N,
+            ours_n,
+            cart_n,
+            TARGET_VECTOR,
+        )
+    )
     print()
-    print(f"Accuracy: Example 1 at dt = 1e-3 (RK4): |x(10) - exact| = {err:.1e} "
-          f"(x(10) = {x10:.15f})")
+    print(
+        f"Accuracy: Example 1 at dt = 1e-3 (RK4): |x(10) - exact| = {err:.1e} (x(10) = {x10:.15f})"
+    )
 
 
 if __name__ == "__main__":

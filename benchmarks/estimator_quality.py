@@ -117,8 +117,10 @@ def family_path(name: str) -> Path:
         path = SCENARIO_DIR / f"{stem}.toml"
         if path.exists():
             return path
-    raise SystemExit(f"estimator_quality: no family {name!r} in {SCENARIO_DIR.name}/; "
-                     f"families: {', '.join(FAMILIES)}")
+    raise SystemExit(
+        f"estimator_quality: no family {name!r} in {SCENARIO_DIR.name}/; "
+        f"families: {', '.join(FAMILIES)}"
+    )
 
 
 def family_scenario(path: Path, quick: bool) -> Scenario:
@@ -152,11 +154,19 @@ def run_cell(family: str, sc: Scenario, estimator: str, seeds: list[int]) -> Cel
     t = batch.t_converged()
     err = relative_final_error(batch)
     return Cell(
-        family, estimator, True, seeds=len(seeds), converged=int(np.isfinite(t).sum()),
-        median_t=median_with_never(t), slowest_t=float(np.where(np.isnan(t), np.inf, t).max()),
-        duration=sc.duration, median_error=float(np.median(err)),
-        worst_error=float(err.max()), diverged=int(batch.diverged.sum()),
-        wall=time.perf_counter() - start, steps_per_second=batch.steps_per_second,
+        family,
+        estimator,
+        True,
+        seeds=len(seeds),
+        converged=int(np.isfinite(t).sum()),
+        median_t=median_with_never(t),
+        slowest_t=float(np.where(np.isnan(t), np.inf, t).max()),
+        duration=sc.duration,
+        median_error=float(np.median(err)),
+        worst_error=float(err.max()),
+        diverged=int(batch.diverged.sum()),
+        wall=time.perf_counter() - start,
+        steps_per_second=batch.steps_per_second,
     )
 
 
@@ -170,8 +180,9 @@ def format_cell(c: Cell) -> str:
     return f"**{text}**" if c.converged < c.seeds else text
 
 
-def table(cells: list[Cell], families: list[str], names: list[str],
-          scenarios: dict[str, Scenario]) -> list[str]:
+def table(
+    cells: list[Cell], families: list[str], names: list[str], scenarios: dict[str, Scenario]
+) -> list[str]:
     by = {(c.family, c.estimator): c for c in cells}
     lines = [
         "| family | what | n | U | dt, duration | " + " | ".join(f"`{e}`" for e in names) + " |",
@@ -180,8 +191,13 @@ def table(cells: list[Cell], families: list[str], names: list[str],
     for f in families:
         sc = scenarios[f]
         what = FAMILIES.get(f, " ".join(sc.description.split())[:40])
-        row = [f"`{f}`", what, str(sc.states), str(sc.action_size),
-               f"{sc.dt:g} s, {sc.duration:g} s"]
+        row = [
+            f"`{f}`",
+            what,
+            str(sc.states),
+            str(sc.action_size),
+            f"{sc.dt:g} s, {sc.duration:g} s",
+        ]
         row += [format_cell(by[(f, e)]) for e in names]
         lines.append("| " + " | ".join(row) + " |")
     return lines
@@ -190,15 +206,29 @@ def table(cells: list[Cell], families: list[str], names: list[str],
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds per cell (0..N-1; 20)")
-    parser.add_argument("--families", nargs="+", default=None, metavar="FAMILY",
-                        help=f"family names (default all: {' '.join(FAMILIES)}) or .toml paths")
-    parser.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), metavar="NAME",
-                        help=f"estimators (default: {' '.join(ESTIMATORS)})")
-    parser.add_argument("--quick", action="store_true",
-                        help=f"{QUICK_SEEDS} seeds, episodes cut to {QUICK_FRACTION:g} of their "
-                        f"duration (at least {QUICK_MIN_SECONDS:g} s)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT),
-                        help="Markdown file to write the table to ('-': none)")
+    parser.add_argument(
+        "--families",
+        nargs="+",
+        default=None,
+        metavar="FAMILY",
+        help=f"family names (default all: {' '.join(FAMILIES)}) or .toml paths",
+    )
+    parser.add_argument(
+        "--estimators",
+        nargs="+",
+        default=list(ESTIMATORS),
+        metavar="NAME",
+        help=f"estimators (default: {' '.join(ESTIMATORS)})",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_SEEDS} seeds, episodes cut to {QUICK_FRACTION:g} of their "
+        f"duration (at least {QUICK_MIN_SECONDS:g} s)",
+    )
+    parser.add_argument(
+        "--out", default=str(DEFAULT_OUT), help="Markdown file to write the table to ('-': none)"
+    )
     args = parser.parse_args(argv)
     seeds = list(range(QUICK_SEEDS if args.quick else args.seeds))
     if not seeds:
@@ -223,8 +253,11 @@ def main(argv=None) -> int:
         for e in args.estimators:
             cell = run_cell(f, scenarios[f], e, seeds)
             cells.append(cell)
-            status = (f"{cell.converged}/{cell.seeds} converged, {cell.wall:.1f} s"
-                      if cell.applicable else "n/a")
+            status = (
+                f"{cell.converged}/{cell.seeds} converged, {cell.wall:.1f} s"
+                if cell.applicable
+                else "n/a"
+            )
             print(f"  {f:<28} {e:<12} {status}", file=sys.stderr, flush=True)
     total = time.perf_counter() - start
 
@@ -259,20 +292,28 @@ def main(argv=None) -> int:
         out.append("Cells where some seed did not converge (worst final relative error):")
         out.append("")
         for c in worst:
-            out.append(f"- {c.family} / {c.estimator}: {c.seeds - c.converged} of {c.seeds} "
-                       f"seeds never converged; worst final relative error {c.worst_error:.1e}")
+            out.append(
+                f"- {c.family} / {c.estimator}: {c.seeds - c.converged} of {c.seeds} "
+                f"seeds never converged; worst final relative error {c.worst_error:.1e}"
+            )
         out.append("")
     if missing:
         out += [f"Families skipped (file not in benchmarks/scenarios/): {', '.join(missing)}.", ""]
-    late = [c for c in cells if c.applicable and c.converged == c.seeds
-            and c.slowest_t > 0.5 * c.duration]
+    late = [
+        c
+        for c in cells
+        if c.applicable and c.converged == c.seeds and c.slowest_t > 0.5 * c.duration
+    ]
     if late:
-        out.append("Cells where every seed converged, the slowest only in the second half of "
-                   "the episode:")
+        out.append(
+            "Cells where every seed converged, the slowest only in the second half of the episode:"
+        )
         out.append("")
         for c in late:
-            out.append(f"- {c.family} / {c.estimator}: slowest seed at {c.slowest_t:.2f} s of "
-                       f"{c.duration:g} s")
+            out.append(
+                f"- {c.family} / {c.estimator}: slowest seed at {c.slowest_t:.2f} s of "
+                f"{c.duration:g} s"
+            )
         out.append("")
     out.append(
         f"Wall time {total:.0f} s for {len(cells)} cells (Python {platform.python_version()}, "

@@ -88,8 +88,9 @@ def timed_chunk(env, est, estimate, steps: int):
     return estimate, t_env, t_est
 
 
-def measure(env_id, scenario, estimator: str, num_envs: int, steps: int, seconds: float,
-            min_chunks: int) -> tuple[float, float, int]:
+def measure(
+    env_id, scenario, estimator: str, num_envs: int, steps: int, seconds: float, min_chunks: int
+) -> tuple[float, float, int]:
     """Best-chunk (env steps/s, estimator steps/s) in sub-env steps per second, and the number
     of chunks timed: after a warm-up chunk, chunks of `steps` steps run until `seconds` have
     passed and at least `min_chunks` were timed; env and estimator are reset (untimed) when
@@ -125,15 +126,21 @@ def measure(env_id, scenario, estimator: str, num_envs: int, steps: int, seconds
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=2.0,
-                        help="seconds of timed chunks per measurement (2); the best chunk counts")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=2.0,
+        help="seconds of timed chunks per measurement (2); the best chunk counts",
+    )
     parser.add_argument("--min-chunks", type=int, default=5, help="at least this many chunks (5)")
     parser.add_argument("--steps", type=int, default=300, help="timed steps per chunk, N = 1")
-    parser.add_argument("--steps-batched", type=int, default=30,
-                        help="timed steps per chunk, N = --num-envs")
+    parser.add_argument(
+        "--steps-batched", type=int, default=30, help="timed steps per chunk, N = --num-envs"
+    )
     parser.add_argument("--num-envs", type=int, default=1024, help="batch size (1024)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT),
-                        help="Markdown file to write the table to ('-': none)")
+    parser.add_argument(
+        "--out", default=str(DEFAULT_OUT), help="Markdown file to write the table to ('-': none)"
+    )
     args = parser.parse_args(argv)
     N = args.num_envs
 
@@ -144,15 +151,20 @@ def main(argv=None) -> int:
         names = KERNEL_ESTIMATORS if env_id is None else ESTIMATORS
         for name in names:
             for n, steps in ((1, args.steps), (N, args.steps_batched)):
-                env_rate, est_rate, chunks = measure(env_id, scenario, name, n, steps,
-                                                     args.seconds, args.min_chunks)
+                env_rate, est_rate, chunks = measure(
+                    env_id, scenario, name, n, steps, args.seconds, args.min_chunks
+                )
                 rows.append((label, name, n, env_rate, est_rate, chunks))
-                print(f"  {label:<18} {name:<12} N={n:<5} env {env_rate:12,.0f}/s  "
-                      f"estimator {est_rate:12,.0f}/s", file=sys.stderr, flush=True)
+                print(
+                    f"  {label:<18} {name:<12} N={n:<5} env {env_rate:12,.0f}/s  "
+                    f"estimator {est_rate:12,.0f}/s",
+                    file=sys.stderr,
+                    flush=True,
+                )
     total = time.perf_counter() - start
 
     out = [
-        f"## Estimator speed (default parameters; best chunk of each measurement)",
+        "## Estimator speed (default parameters; best chunk of each measurement)",
         "",
         f"Python {platform.python_version()}, numpy {np.__version__}, gymnasium "
         f"{gym.__version__}, delay_env {delay_env.__version__}, {os.cpu_count()} CPUs "
@@ -167,12 +179,17 @@ def main(argv=None) -> int:
     for label, name, n, env_rate, est_rate, chunks in rows:
         ratio = est_rate / env_rate
         met = ("yes" if ratio >= TARGET else "no") if n > 1 else "-"
-        out.append(f"| {label} | `{name}` | {n} | {env_rate:,.0f} | {est_rate:,.0f} | "
-                   f"{ratio:.2f}x | {met} | {chunks} |")
-    out += ["", f"Steps per timed chunk: {args.steps} (N = 1), {args.steps_batched} "
-                f"(N = {N}); {args.seconds:g} s of chunks per measurement (at least "
-                f"{args.min_chunks}); wall time {total:.0f} s; 1-minute load average "
-                f"{load_before:.1f} before, {os.getloadavg()[0]:.1f} after."]
+        out.append(
+            f"| {label} | `{name}` | {n} | {env_rate:,.0f} | {est_rate:,.0f} | "
+            f"{ratio:.2f}x | {met} | {chunks} |"
+        )
+    out += [
+        "",
+        f"Steps per timed chunk: {args.steps} (N = 1), {args.steps_batched} "
+        f"(N = {N}); {args.seconds:g} s of chunks per measurement (at least "
+        f"{args.min_chunks}); wall time {total:.0f} s; 1-minute load average "
+        f"{load_before:.1f} before, {os.getloadavg()[0]:.1f} after.",
+    ]
     text = "\n".join(out)
     print(text)
     if args.out != "-":

@@ -66,10 +66,18 @@ class ToyDelayEnv(gym.Env):
         self._x = self._x + self.dt * xdot
         self._k += 1
         info = {"truth": np.array([1.0]), "residual": xdot - action, "error": action - 1.0}
-        return self._observation(xdot), -abs(float(action[0]) - 1.0), False, self._k >= self.steps, info
+        return (
+            self._observation(xdot),
+            -abs(float(action[0]) - 1.0),
+            False,
+            self._k >= self.steps,
+            info,
+        )
 
 
-def make_workload(force_toy: bool) -> tuple[str, Callable[[], gym.Env], Callable[[], Any], str | None]:
+def make_workload(
+    force_toy: bool,
+) -> tuple[str, Callable[[], gym.Env], Callable[[], Any], str | None]:
     """(description, env factory, estimator factory or None, estimator name)."""
     if not force_toy:
         try:
@@ -123,7 +131,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=60, help="episodes per configuration")
     parser.add_argument("--flush-every", type=int, default=4096)
-    parser.add_argument("--toy", action="store_true", help="use the toy env even if delay_env imports")
+    parser.add_argument(
+        "--toy", action="store_true", help="use the toy env even if delay_env imports"
+    )
     arguments = parser.parse_args()
     description, make_env, make_estimator, estimator_name = make_workload(arguments.toy)
     run_episodes(make_env(), make_estimator, [0])  # warm up (compilation, caches)
@@ -138,7 +148,13 @@ def main() -> None:
             env = make_env()
             if formats is not None:
                 log_dir = Path(scratch) / name.replace(" + ", "_")
-                env = EpisodeLogger(env, log_dir, formats, estimator=estimator_name, flush_every=arguments.flush_every)
+                env = EpisodeLogger(
+                    env,
+                    log_dir,
+                    formats,
+                    estimator=estimator_name,
+                    flush_every=arguments.flush_every,
+                )
             envs[name] = env
         for round_index in range(arguments.rounds + 1):  # round 0 warms up each logger
             names = list(CONFIGURATIONS)
@@ -180,7 +196,11 @@ def main() -> None:
         low, high = np.quantile(ratios, [0.25, 0.75])
         best = min(wall[name]) * 1e6
         extra = best - min(baseline_wall) * 1e6
-        size = "" if formats is None else f"{sum(sizes.get('.' + f, 0) for f in formats) / logged_steps:.1f}"
+        size = (
+            ""
+            if formats is None
+            else f"{sum(sizes.get('.' + f, 0) for f in formats) / logged_steps:.1f}"
+        )
         print(
             f"| {name} | {best:.2f} | {extra:.2f} | {np.median(ratios):.2f} | {low:.2f}–{high:.2f} "
             f"| {np.median(cpu_ratios):.2f} | {size} |"

@@ -69,9 +69,17 @@ def recordings(case, ts: float, noise: float, seeds: int):
         t, x, u = case.samples(ts, noise=noise, seed=seed)
         columns = {f"x{j}": x[:, j] for j in range(x.shape[1])}
         columns.update({f"u{m}": u[:, m] for m in range(u.shape[1])})
-        table = RawTable(source=f"{case.name}_ts{ts:g}_noise{noise:g}_seed{seed}", time=t,
-                         columns=columns, start="0", t0=0.0, row_label="row", first_row=1,
-                         meta={}, available=("t", *columns))
+        table = RawTable(
+            source=f"{case.name}_ts{ts:g}_noise{noise:g}_seed{seed}",
+            time=t,
+            columns=columns,
+            start="0",
+            t0=0.0,
+            row_label="row",
+            first_row=1,
+            meta={},
+            available=("t", *columns),
+        )
         out.append(resample(table, states=x.shape[1], inputs=u.shape[1]))
     return out
 
@@ -80,8 +88,9 @@ def run_cell(case, model, estimator: str, recs) -> dict:
     truth = np.array([case.truth[name] for name in model.unknown_names])
     start = time.perf_counter()
     try:
-        results = estimators.fit_batch(recs, model, estimator, seeds=range(len(recs)),
-                                       pairwise=True, analyse=False)
+        results = estimators.fit_batch(
+            recs, model, estimator, seeds=range(len(recs)), pairwise=True, analyse=False
+        )
     except NotApplicable as exc:
         return {"applicable": False, "reason": str(exc)}
     error = np.array([np.max(np.abs(r.estimate - truth) / np.abs(truth)) for r in results])
@@ -142,8 +151,12 @@ def main(argv=None) -> int:
     p.add_argument("--noise", nargs="+", type=float, default=list(NOISE))
     p.add_argument("--estimators", nargs="+", default=list(ESTIMATORS))
     p.add_argument("--out", default=str(DEFAULT_OUT))
-    p.add_argument("--jobs", type=int, default=1,
-                   help="rows computed at once in worker processes (default 1; 0: one per core)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="rows computed at once in worker processes (default 1; 0: one per core)",
+    )
     args = p.parse_args(argv)
     seeds = 5 if args.quick else args.seeds
     steps = args.steps or ([0.01, 0.1] if args.quick else list(STEPS))
@@ -172,8 +185,9 @@ def main(argv=None) -> int:
             miss = misses(cells)
             if miss:
                 all_misses.append((name, ts, noise, miss))
-            row = [f"`{name}`", f"{ts:g}", f"{noise:g}"] + [fmt_cell(cells[e]) for e in
-                                                              args.estimators]
+            row = [f"`{name}`", f"{ts:g}", f"{noise:g}"] + [
+                fmt_cell(cells[e]) for e in args.estimators
+            ]
             row.append("; ".join(miss) or "")
             line = "| " + " | ".join(row) + " |"
             lines.append(line)
@@ -182,7 +196,7 @@ def main(argv=None) -> int:
     lines += [f"- `{est}` on `{name}`: {reason}" for (name, est), reason in sorted(reasons.items())]
     lines += ["", f"Cells missing a target: {len(all_misses)}."]
     text = "\n".join(lines) + "\n"
-    print("\n".join(lines[-(len(reasons) + 4):]))
+    print("\n".join(lines[-(len(reasons) + 4) :]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text, encoding="utf-8")
     return 0

@@ -14,7 +14,6 @@ samples instead of a simulation); each has a ``vector_entry_point``, so
 
 from __future__ import annotations
 
-
 from .data_files import DataError
 from .env import DelayIdEnv
 from .plant import Plant, Trajectory, simulate

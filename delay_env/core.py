@@ -90,8 +90,25 @@ FS_INV_RANGE = 19  # (U,) 1 / (high - low)
 NFS = 20
 
 # dims slots
-(D_N, D_P, D_T, D_Q, D_P_, D_U, D_M, D_KS, D_KJ, D_FORC, D_UPAST, D_NPAST, D_E, D_KE, D_STEPS,
- D_KT, D_PASTW) = range(17)
+(
+    D_N,
+    D_P,
+    D_T,
+    D_Q,
+    D_P_,
+    D_U,
+    D_M,
+    D_KS,
+    D_KJ,
+    D_FORC,
+    D_UPAST,
+    D_NPAST,
+    D_E,
+    D_KE,
+    D_STEPS,
+    D_KT,
+    D_PASTW,
+) = range(17)
 
 # history fields
 H_X, H_XDL, H_XDR, H_P0, H_P1 = range(5)
@@ -164,8 +181,9 @@ def history_rows(pi: np.ndarray) -> int:
     return ring_length(pi) + (W + 1 if W > 0 else 0)
 
 
-def fill_past(hist: np.ndarray, i: int, values: np.ndarray, slopes: np.ndarray, pi: np.ndarray,
-              pf: np.ndarray) -> None:
+def fill_past(
+    hist: np.ndarray, i: int, values: np.ndarray, slopes: np.ndarray, pi: np.ndarray, pf: np.ndarray
+) -> None:
     """Store sub-env i's recorded past x(t_j), x'(t_j) at t_j = j dt, j = -W ... 0.
 
     Parameters
@@ -357,12 +375,36 @@ def pack_plant(
     dt = scenario.dt
     tol = 1e-7 * dt
     U = scenario.action_size
-    floats.set(FS_SCAL, [dt, tol, scenario.measurement.noise_std, divergence_bound, 1.0 / dt, tol / dt,
-                         dt / U if U else 0.0])
+    floats.set(
+        FS_SCAL,
+        [
+            dt,
+            tol,
+            scenario.measurement.noise_std,
+            divergence_bound,
+            1.0 / dt,
+            tol / dt,
+            dt / U if U else 0.0,
+        ],
+    )
     dims = [
-        n, p, T, Q, len(params), len(colkind), ring_size(history or history_length(scenario)), sines, jumps,
-        int(scenario.forcing is not None), int(upast is not None),
-        len(init.past_t), len(ecol), len(kcol), scenario.n_steps, table, past_points,
+        n,
+        p,
+        T,
+        Q,
+        len(params),
+        len(colkind),
+        ring_size(history or history_length(scenario)),
+        sines,
+        jumps,
+        int(scenario.forcing is not None),
+        int(upast is not None),
+        len(init.past_t),
+        len(ecol),
+        len(kcol),
+        scenario.n_steps,
+        table,
+        past_points,
     ]
     ints.set(IS_DIMS, dims)
 
@@ -539,7 +581,7 @@ def _past_prefix(s, pi, pf, out, o0, o1):
             slope = (xb - xa) / (tb - ta)
             ca = xa - slope * ta  # x(r) = ca + slope r
             out[o0 + l] -= ca * (tb - lo) + 0.5 * slope * (tb * tb - lo * lo)
-            out[o1 + l] -= 0.5 * ca * (tb * tb - lo * lo) + slope * (tb ** 3 - lo ** 3) / 3.0
+            out[o1 + l] -= 0.5 * ca * (tb * tb - lo * lo) + slope * (tb**3 - lo**3) / 3.0
     first = pf[pt0]
     if s < first:
         for l in range(n):
@@ -605,15 +647,22 @@ def _hermite_value(hist, i, a, b, tau, dt, inv_dt, n, out, o, derivative):
     h01 = -2 * t3 + 3 * t2
     h11 = (t3 - t2) * dt
     for l in range(n):
-        out[o + l] = (h00 * hist[a, i, H_X, l] + h10 * hist[a, i, H_XDR, l]
-                      + h01 * hist[b, i, H_X, l] + h11 * hist[b, i, H_XDL, l])
+        out[o + l] = (
+            h00 * hist[a, i, H_X, l]
+            + h10 * hist[a, i, H_XDR, l]
+            + h01 * hist[b, i, H_X, l]
+            + h11 * hist[b, i, H_XDL, l]
+        )
     if derivative:
         d00 = (6 * t2 - 6 * tau) * inv_dt
         d10 = 3 * t2 - 4 * tau + 1
         d11 = 3 * t2 - 2 * tau
         for l in range(n):
-            out[o + n + l] = (d00 * (hist[a, i, H_X, l] - hist[b, i, H_X, l])
-                              + d10 * hist[a, i, H_XDR, l] + d11 * hist[b, i, H_XDL, l])
+            out[o + n + l] = (
+                d00 * (hist[a, i, H_X, l] - hist[b, i, H_X, l])
+                + d10 * hist[a, i, H_XDR, l]
+                + d11 * hist[b, i, H_XDL, l]
+            )
 
 
 @_hot_inline
@@ -681,8 +730,7 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
     if s < -tol or (s <= tol and s_ref < 0.0):
         W = _dim(pi, D_PASTW)
         if W > 0:
-            _recorded_past_value(hist, i, min(s, 0.0), W, M, dt, pf[sc + 4], n, out, o,
-                                 derivative)
+            _recorded_past_value(hist, i, min(s, 0.0), W, M, dt, pf[sc + 4], n, out, o, derivative)
         else:
             _past_value(min(s, 0.0), pi, pf, out, o)
         return
@@ -696,8 +744,9 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
             out[o + n + l] = d0
         return
     j, tau = _hermite_interval(k, s, s_ref, pf[sc + 4], pf[sc + 5], M)
-    _hermite_value(hist, i, j & (M - 1), (j + 1) & (M - 1), tau, dt, pf[sc + 4], n, out, o,
-                   derivative)
+    _hermite_value(
+        hist, i, j & (M - 1), (j + 1) & (M - 1), tau, dt, pf[sc + 4], n, out, o, derivative
+    )
 
 
 @_jit
@@ -752,8 +801,9 @@ def history_prefix(hist, i, k, s, pi, pf, p0, p1):
 def _history_push_inline(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
     drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
-    _history_push_sized(hist, i, k, xs, xo, dls, dlo, drs, dro, _dim(pi, D_N), _dim(pi, D_M),
-                        pf[_fseg(pi, FS_SCAL)])
+    _history_push_sized(
+        hist, i, k, xs, xo, dls, dlo, drs, dro, _dim(pi, D_N), _dim(pi, D_M), pf[_fseg(pi, FS_SCAL)]
+    )
 
 
 @_hot_inline
@@ -804,6 +854,7 @@ def history_push(hist, i, k, x, dxl, dxr, pi, pf):
 # the value held from each sample to the next (mode 2, a zero-order hold), constant beyond its
 # ends, with its prefix integrals at the samples so that lookups and integrals are O(1).
 
+
 @_hot_inline
 def _table_offsets(so, p, KS, KJ, KT, m):
     """(start of the sampled part, start of channel m's block) in a packed input row."""
@@ -838,10 +889,17 @@ def _table_value(sig, cb, KT, s, s_ref, t0, ts, inv_ts, tol_u):
     t3 = t2 * tau
     xa, xb = sig[v0 + j], sig[v0 + j + 1]
     ma, mb = sig[d0 + j] * ts, sig[d0 + j + 1] * ts
-    value = ((2 * t3 - 3 * t2 + 1) * xa + (t3 - 2 * t2 + tau) * ma + (-2 * t3 + 3 * t2) * xb
-             + (t3 - t2) * mb)
-    slope = ((6 * t2 - 6 * tau) * (xa - xb) * inv_ts + (3 * t2 - 4 * tau + 1) * sig[d0 + j]
-             + (3 * t2 - 2 * tau) * sig[d0 + j + 1])
+    value = (
+        (2 * t3 - 3 * t2 + 1) * xa
+        + (t3 - 2 * t2 + tau) * ma
+        + (-2 * t3 + 3 * t2) * xb
+        + (t3 - t2) * mb
+    )
+    slope = (
+        (6 * t2 - 6 * tau) * (xa - xb) * inv_ts
+        + (3 * t2 - 4 * tau + 1) * sig[d0 + j]
+        + (3 * t2 - 2 * tau) * sig[d0 + j + 1]
+    )
     return value, slope
 
 
@@ -861,8 +919,10 @@ def _table_prefix(sig, cb, KT, s, t0, ts, inv_ts):
         return sig[p0] + c * (s - t0), sig[p1] + 0.5 * c * (s * s - t0 * t0)
     if s >= last:
         c = sig[v0 + count - 1]
-        return (sig[p0 + count - 1] + c * (s - last),
-                sig[p1 + count - 1] + 0.5 * c * (s * s - last * last))
+        return (
+            sig[p0 + count - 1] + c * (s - last),
+            sig[p1 + count - 1] + 0.5 * c * (s * s - last * last),
+        )
     j = int(math.floor((s - t0) * inv_ts))
     if j > count - 2:
         j = count - 2
@@ -878,11 +938,18 @@ def _table_prefix(sig, cb, KT, s, t0, ts, inv_ts):
     xa, xb = sig[v0 + j], sig[v0 + j + 1]
     ma, mb = sig[d0 + j] * ts, sig[d0 + j + 1] * ts
     # antiderivatives of the Hermite basis on [0, tau], and of tau times the basis
-    i0 = ts * ((0.5 * t4 - t3 + tau) * xa + (0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2) * ma
-               + (-0.5 * t4 + t3) * xb + (0.25 * t4 - t3 / 3.0) * mb)
-    i1 = tj * i0 + ts * ts * ((0.4 * t5 - 0.75 * t4 + 0.5 * t2) * xa
-                              + (0.2 * t5 - 0.5 * t4 + t3 / 3.0) * ma
-                              + (-0.4 * t5 + 0.75 * t4) * xb + (0.2 * t5 - 0.25 * t4) * mb)
+    i0 = ts * (
+        (0.5 * t4 - t3 + tau) * xa
+        + (0.25 * t4 - 2.0 * t3 / 3.0 + 0.5 * t2) * ma
+        + (-0.5 * t4 + t3) * xb
+        + (0.25 * t4 - t3 / 3.0) * mb
+    )
+    i1 = tj * i0 + ts * ts * (
+        (0.4 * t5 - 0.75 * t4 + 0.5 * t2) * xa
+        + (0.2 * t5 - 0.5 * t4 + t3 / 3.0) * ma
+        + (-0.4 * t5 + 0.75 * t4) * xb
+        + (0.2 * t5 - 0.25 * t4) * mb
+    )
     return sig[p0 + j] + i0, sig[p1 + j] + i1
 
 
@@ -1034,8 +1101,15 @@ def input_prefix(sig, s, pi, pf, p0, p1):
 def term_segments(pi):
     """Offsets of the discrete terms' segments in `pi` and `pf`: (delay param index, numeric
     delay, entry offsets, entry column, entry is B, entry param index, entry coefficient)."""
-    return (_iseg(pi, IS_TDIDX), _fseg(pi, FS_TDVAL), _iseg(pi, IS_EOFF), _iseg(pi, IS_ECOL),
-            _iseg(pi, IS_EISB), _iseg(pi, IS_EIDX), _fseg(pi, FS_EC))
+    return (
+        _iseg(pi, IS_TDIDX),
+        _fseg(pi, FS_TDVAL),
+        _iseg(pi, IS_EOFF),
+        _iseg(pi, IS_ECOL),
+        _iseg(pi, IS_EISB),
+        _iseg(pi, IS_EIDX),
+        _fseg(pi, FS_EC),
+    )
 
 
 @_hot_inline
@@ -1066,8 +1140,29 @@ def rhs_scratch(n, p, K):
 
 @_hot
 def plant_rhs(
-    t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, srefs, sro,
-    f, fo, jac, want_jac, work, wo,
+    t,
+    xs,
+    xo,
+    hist,
+    i,
+    k,
+    sig,
+    so,
+    pi,
+    pf,
+    pv,
+    pvo,
+    th,
+    tho,
+    use_theta,
+    srefs,
+    sro,
+    f,
+    fo,
+    jac,
+    want_jac,
+    work,
+    wo,
 ):
     """f[fo:fo+n] = right-hand side at time t and stage state xs[xo:xo+n];
     jac = d f / d theta (n, U) when want_jac.
@@ -1138,8 +1233,27 @@ def plant_rhs(
                     jac[j, cold] -= g
         f[fo + j] = acc
     if Q > 0:
-        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
-                     want_jac, work, wo + 2 * (n + p))
+        _kernels_rhs(
+            t,
+            hist,
+            i,
+            k,
+            sig,
+            so,
+            pi,
+            pf,
+            pv,
+            pvo,
+            th,
+            tho,
+            use_theta,
+            f,
+            fo,
+            jac,
+            want_jac,
+            work,
+            wo + 2 * (n + p),
+        )
     add_forcing(t, pi, pf, f, fo)
 
 
@@ -1155,8 +1269,9 @@ def _affine_apply(work, fo, A, ao, n, xo, out):
 
 
 @_hot
-def _kernels_rhs(t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac,
-                 want_jac, work, wo):
+def _kernels_rhs(
+    t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac, want_jac, work, wo
+):
     n = _dim(pi, D_N)
     p = _dim(pi, D_P)
     Q = _dim(pi, D_Q)
@@ -1359,8 +1474,17 @@ def _observe_constants(pi, pf):
     """What `_observe` reads of the scenario, read once per batch: (n, p, U, has forcing,
     forcing amplitudes' offset, dt, noise std, divergence bound, ring length)."""
     sc = _fseg(pi, FS_SCAL)
-    return (_dim(pi, D_N), _dim(pi, D_P), _dim(pi, D_U), _dim(pi, D_FORC) == 1,
-            _fseg(pi, FS_FAMP), pf[sc], pf[sc + 2], pf[sc + 3], _dim(pi, D_M))
+    return (
+        _dim(pi, D_N),
+        _dim(pi, D_P),
+        _dim(pi, D_U),
+        _dim(pi, D_FORC) == 1,
+        _fseg(pi, FS_FAMP),
+        pf[sc],
+        pf[sc + 2],
+        pf[sc + 3],
+        _dim(pi, D_M),
+    )
 
 
 @_hot_inline
@@ -1468,8 +1592,20 @@ def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, GI, r
         if kind == 0:
             w = w_o + 4 * r
             work[fo + j] += val * _shared_delayed(
-                hist, i, col, GI[mode_o + r], GI[a_o + r], GI[b_o + r], G[w], G[w + 1],
-                G[w + 2], G[w + 3], G, past_o + 2 * n * r, sx_o + r)
+                hist,
+                i,
+                col,
+                GI[mode_o + r],
+                GI[a_o + r],
+                GI[b_o + r],
+                G[w],
+                G[w + 1],
+                G[w + 2],
+                G[w + 3],
+                G,
+                past_o + 2 * n * r,
+                sx_o + r,
+            )
         elif kind == 1:
             work[ao + j * n + col] += val
         else:
@@ -1479,8 +1615,20 @@ def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, GI, r
                 work[ao + j * n + col] += val
             else:
                 work[fo + j] += val * _shared_delayed(
-                    hist, i, col, mode, int(work[o + 1]), int(work[o + 2]), work[o + 3],
-                    work[o + 4], work[o + 5], work[o + 6], work, o + 7, o + 3)
+                    hist,
+                    i,
+                    col,
+                    mode,
+                    int(work[o + 1]),
+                    int(work[o + 2]),
+                    work[o + 3],
+                    work[o + 4],
+                    work[o + 5],
+                    work[o + 6],
+                    work,
+                    o + 7,
+                    o + 3,
+                )
     if forcing:
         sw = G[sw_o]
         for j in range(n):
@@ -1499,18 +1647,46 @@ def _residual_constants(pi, pf, go, gio):
     pvr, _, _, _, xsr, _, _, _, fr, _, ownr, rhsr = _row_layout(n, p, P, T)
     sc = _fseg(pi, FS_SCAL)
     (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio
+    )
     resf, resi = _residual_entry_offsets(pi)
     truth0 = 1 + 3 * n + 2 * p
-    return (n, p, U, P, p == 0 and _dim(pi, D_Q) == 0, _dim(pi, D_M), pf[sc], pf[sc + 6],
-            _fseg(pi, FS_INV_RANGE), pvr, xsr, fr, ownr, rhsr, truth0, truth0 + U,
-            truth0 + U + n, sx_o, w_o, past_o, sw_o, mode_o, a_o, b_o, resf, resi,
-            _dim(pi, D_FORC) == 1, _fseg(pi, FS_FAMP))
+    return (
+        n,
+        p,
+        U,
+        P,
+        p == 0 and _dim(pi, D_Q) == 0,
+        _dim(pi, D_M),
+        pf[sc],
+        pf[sc + 6],
+        _fseg(pi, FS_INV_RANGE),
+        pvr,
+        xsr,
+        fr,
+        ownr,
+        rhsr,
+        truth0,
+        truth0 + U,
+        truth0 + U + n,
+        sx_o,
+        w_o,
+        past_o,
+        sw_o,
+        mode_o,
+        a_o,
+        b_o,
+        resf,
+        resi,
+        _dim(pi, D_FORC) == 1,
+        _fseg(pi, FS_FAMP),
+    )
 
 
 @_hot_inline
-def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac0, pv, pvs, GI,
-                      go, gio, rc):
+def _observe_residual(
+    i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac0, pv, pvs, GI, go, gio, rc
+):
     """The diagnostics in out[i] of the estimate th[tho:tho+U] held over the last step: the
     residual at grid point k, the error and the reward (after `_observe`).
 
@@ -1518,8 +1694,25 @@ def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac
     row's pv slot and th substituted in them (with an input or kernels; otherwise the flat
     entry list of `_residual_entries` is used). pv is also the G of the lookups shared at t_k
     (slot go, gio of `_shared_lookups`, s_ref = t + 1); rc is `_residual_constants`."""
-    (n, p, U, P, flat, M, dt, dt_per_u, inv_range0, pvo, xso, fo, owno, rhso, truth0, res0,
-     err0) = rc[:17]
+    (
+        n,
+        p,
+        U,
+        P,
+        flat,
+        M,
+        dt,
+        dt_per_u,
+        inv_range0,
+        pvo,
+        xso,
+        fo,
+        owno,
+        rhso,
+        truth0,
+        res0,
+        err0,
+    ) = rc[:17]
     pvo += base
     xso += base
     fo += base
@@ -1530,14 +1723,36 @@ def _observe_residual(i, k, hist, sig, so, pi, pf, out, th, tho, work, base, jac
     for l in range(n):
         work[xso + l] = hist[b, i, H_X, l]
     if flat:
-        _env_residual_entries(i, hist, pi, pf, th, tho, work, rhso, rhso + n, base + owno, pv,
-                              GI, rc)
+        _env_residual_entries(
+            i, hist, pi, pf, th, tho, work, rhso, rhso + n, base + owno, pv, GI, rc
+        )
     else:
         for c in range(P):
             work[pvo + c] = pv[pvs + c]
         substitute_theta(pi, th, tho, work, pvo)
-        _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, rhso, rhso + n,
-                          rhso + n + n * n, pv, go, GI, gio, jac0, base + owno)
+        _env_residual_rhs(
+            t,
+            i,
+            k,
+            hist,
+            sig,
+            so,
+            pi,
+            pf,
+            th,
+            tho,
+            work,
+            pvo,
+            rhso,
+            rhso + n,
+            rhso + n + n * n,
+            pv,
+            go,
+            GI,
+            gio,
+            jac0,
+            base + owno,
+        )
     _affine_apply(work, rhso, work, rhso + n, n, xso, fo)
     for l in range(n):
         out[i, res0 + l] = hist[b, i, H_XDR, l] - work[fo + l]
@@ -1584,14 +1799,53 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
         param_values_at(0.5 * dt, pi, pf, theta, 0, False, work, pvo)
         step_s_refs(0.5 * dt, pi, pf, work, pvo, work, sro)
         param_values_at(0.0, pi, pf, theta, 0, False, work, pvo)
-        plant_rhs(0.0, work, xso, hist, i, 0, flat_sigs, i * sw, pi, pf, work, pvo, theta, 0,
-                  False, work, sro, work, fo, jac0, False, work, rhso)
+        plant_rhs(
+            0.0,
+            work,
+            xso,
+            hist,
+            i,
+            0,
+            flat_sigs,
+            i * sw,
+            pi,
+            pf,
+            work,
+            pvo,
+            theta,
+            0,
+            False,
+            work,
+            sro,
+            work,
+            fo,
+            jac0,
+            False,
+            work,
+            rhso,
+        )
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
         history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
         truth_values(pi, pf, work, pvo, work, rhso)
         forcing = forcing_factor(0.0, pi, pf) if _dim(pi, D_FORC) == 1 else 0.0
-        _observe(i, 0, hist, flat_sigs, i * sw, pi, pf, flat_noise, i * nrow, out, work, uo,
-                 forcing, work, rhso, _observe_constants(pi, pf))
+        _observe(
+            i,
+            0,
+            hist,
+            flat_sigs,
+            i * sw,
+            pi,
+            pf,
+            flat_noise,
+            i * nrow,
+            out,
+            work,
+            uo,
+            forcing,
+            work,
+            rhso,
+            _observe_constants(pi, pf),
+        )
     return out
 
 
@@ -1624,8 +1878,21 @@ def _slot_offsets(n, Tn, E, go, gio):
     val_o = past_o + 2 * n * Tn
     a0_o = val_o + E
     sw_o = a0_o + n * n
-    return (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, gio, gio + Tn, gio + 2 * Tn,
-            gio + 3 * Tn, sw_o + 1, gio + 4 * Tn)
+    return (
+        s_o,
+        sx_o,
+        w_o,
+        past_o,
+        val_o,
+        a0_o,
+        sw_o,
+        gio,
+        gio + Tn,
+        gio + 2 * Tn,
+        gio + 3 * Tn,
+        sw_o + 1,
+        gio + 4 * Tn,
+    )
 
 
 @_hot
@@ -1658,8 +1925,22 @@ def _shared_layout(pi):
     sro = max(_dim(pi, D_P_), 1)
     sro_obs = sro + Tn
     go_mid = sro_obs + Tn
-    return (n, Tn, E, pvo, sro, sro_obs, go_mid, 0, go_mid + slot, islot, go_mid + 2 * slot,
-            2 * islot, go_mid + 3 * slot + max(_dim(pi, D_U), 1), 3 * islot)
+    return (
+        n,
+        Tn,
+        E,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        0,
+        go_mid + slot,
+        islot,
+        go_mid + 2 * slot,
+        2 * islot,
+        go_mid + 3 * slot + max(_dim(pi, D_U), 1),
+        3 * islot,
+    )
 
 
 @_hot_inline
@@ -1680,8 +1961,9 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
     M = _dim(pi, D_M)
     sc = _fseg(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
-    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o,
-     xent_o) = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o, xent_o) = (
+        _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+    )
     tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     for c in range(n * n):
         G[a0_o + c] = 0.0
@@ -1749,8 +2031,12 @@ def _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11, G, past, sx):
     Hermite interpolant on [t_a, t_b], the initial function (G[past:]) or k = 0's
     extrapolation with the clamped s = G[sx] (as `history_value_at`)."""
     if mode == _L_HERMITE:
-        return (h00 * hist[a, i, H_X, col] + h10 * hist[a, i, H_XDR, col]
-                + h01 * hist[b, i, H_X, col] + h11 * hist[b, i, H_XDL, col])
+        return (
+            h00 * hist[a, i, H_X, col]
+            + h10 * hist[a, i, H_XDR, col]
+            + h01 * hist[b, i, H_X, col]
+            + h11 * hist[b, i, H_XDL, col]
+        )
     if mode == _L_PAST:
         return G[past + col]
     return hist[0, i, H_X, col] + G[sx] * hist[0, i, H_XDR, col]
@@ -1761,9 +2047,17 @@ def _rhs_constants(pi, go, gio):
     """What `_env_rhs` reads of the scenario and of the slot go, gio, read once per phase."""
     n = _dim(pi, D_N)
     T = _dim(pi, D_T)
-    return ((n, _dim(pi, D_P), T, _dim(pi, D_Q) > 0, _dim(pi, D_FORC) == 1,
-             _fseg(pi, FS_FAMP), _iseg(pi, IS_EOFF), _iseg(pi, IS_ECOL), _iseg(pi, IS_EISB))
-            + _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio))
+    return (
+        n,
+        _dim(pi, D_P),
+        T,
+        _dim(pi, D_Q) > 0,
+        _dim(pi, D_FORC) == 1,
+        _fseg(pi, FS_FAMP),
+        _iseg(pi, IS_EOFF),
+        _iseg(pi, IS_ECOL),
+        _iseg(pi, IS_EISB),
+    ) + _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
 
 
 @_hot_inline
@@ -1772,8 +2066,30 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, sro, GI, work, fo, wo, jac0, pvo
     k, from the shared lookups of that time (`_shared_lookups`): the sum of the model's terms
     over its own history and input, in the order `plant_rhs` sums them (A0 is shared); ec
     is `_rhs_constants` of the slot."""
-    (n, p, T, kernels, forcing, fa0, eoff0, ecol0, eisb0, s_o, sx_o, w_o, past_o, val_o, a0_o,
-     sw_o, mode_o, a_o, b_o, hasb_o, xval_o, xent_o) = ec
+    (
+        n,
+        p,
+        T,
+        kernels,
+        forcing,
+        fa0,
+        eoff0,
+        ecol0,
+        eisb0,
+        s_o,
+        sx_o,
+        w_o,
+        past_o,
+        val_o,
+        a0_o,
+        sw_o,
+        mode_o,
+        a_o,
+        b_o,
+        hasb_o,
+        xval_o,
+        xent_o,
+    ) = ec
     ud = wo + 2 * n
     for j in range(n):
         if p == 0:  # no input: the flat list of delayed-state entries
@@ -1798,8 +2114,21 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, sro, GI, work, fo, wo, jac0, pvo
                 if pi[eisb0 + e] == 1:
                     acc += val * work[ud + col]
                 elif mode != _L_NOW:
-                    acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
-                                                 G, past_o + 2 * n * r, sx_o + r)
+                    acc += val * _shared_delayed(
+                        hist,
+                        i,
+                        col,
+                        mode,
+                        a,
+                        b,
+                        h00,
+                        h10,
+                        h01,
+                        h11,
+                        G,
+                        past_o + 2 * n * r,
+                        sx_o + r,
+                    )
         work[fo + j] = acc
     if p == 0:
         for j in range(n):
@@ -1810,11 +2139,42 @@ def _env_rhs(t, i, k, hist, sig, so, pi, pf, G, sro, GI, work, fo, wo, jac0, pvo
             col = GI[xent_o + 3 + 3 * q]
             w = w_o + 4 * r
             work[fo + j] += G[xval_o + q] * _shared_delayed(
-                hist, i, col, GI[mode_o + r], GI[a_o + r], GI[b_o + r], G[w], G[w + 1],
-                G[w + 2], G[w + 3], G, past_o + 2 * n * r, sx_o + r)
+                hist,
+                i,
+                col,
+                GI[mode_o + r],
+                GI[a_o + r],
+                GI[b_o + r],
+                G[w],
+                G[w + 1],
+                G[w + 2],
+                G[w + 3],
+                G,
+                past_o + 2 * n * r,
+                sx_o + r,
+            )
     if kernels:
-        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, G, pvo, G, 0, False, work, fo, jac0,
-                     False, work, wo + 2 * (n + p))
+        _kernels_rhs(
+            t,
+            hist,
+            i,
+            k,
+            sig,
+            so,
+            pi,
+            pf,
+            G,
+            pvo,
+            G,
+            0,
+            False,
+            work,
+            fo,
+            jac0,
+            False,
+            work,
+            wo + 2 * (n + p),
+        )
     if forcing:
         sw = G[sw_o]
         for j in range(n):
@@ -1855,8 +2215,9 @@ def _own_lookup(t, k, d, pi, pf, work, o, lc):
 
 
 @_hot_inline
-def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao, wo, G, go,
-                      GI, gio, jac0, owno):
+def _env_residual_rhs(
+    t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao, wo, G, go, GI, gio, jac0, owno
+):
     """f(t, x, theta) = F + A0 x of the residual for sub-env i at grid point k, right limits:
     F at work[fo:], A0 at work[ao:] (row-major), pv with theta substituted at work[pvo:].
 
@@ -1867,7 +2228,8 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
     p = _dim(pi, D_P)
     T = _dim(pi, D_T)
     (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio
+    )
     tdidx0, _, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     p2c0 = _iseg(pi, IS_P2COL)
     ud = wo + 2 * n
@@ -1912,12 +2274,32 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
                 elif mode == _L_NOW:
                     work[ao + j * n + col] += val
                 else:
-                    acc += val * _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11,
-                                                 lookups, past, sx)
+                    acc += val * _shared_delayed(
+                        hist, i, col, mode, a, b, h00, h10, h01, h11, lookups, past, sx
+                    )
         work[fo + j] = acc
     if _dim(pi, D_Q) > 0:
-        _kernels_rhs(t, hist, i, k, sig, so, pi, pf, work, pvo, th, tho, True, work, fo, jac0,
-                     False, work, wo + 2 * (n + p))
+        _kernels_rhs(
+            t,
+            hist,
+            i,
+            k,
+            sig,
+            so,
+            pi,
+            pf,
+            work,
+            pvo,
+            th,
+            tho,
+            True,
+            work,
+            fo,
+            jac0,
+            False,
+            work,
+            wo + 2 * (n + p),
+        )
     if _dim(pi, D_FORC) == 1:
         fa0 = _fseg(pi, FS_FAMP)
         sw = G[sw_o]
@@ -1929,27 +2311,78 @@ def _env_residual_rhs(t, i, k, hist, sig, so, pi, pf, th, tho, work, pvo, fo, ao
 def _group_offsets(pi, pf, k):
     """What the phases of `_step_group` share: sizes, offsets in G, GI and a work row, the
     step's start time and ring slot."""
-    (n, Tn, E, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs, _,
-     _) = _shared_layout(pi)
+    (n, Tn, E, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs, _, _) = (
+        _shared_layout(pi)
+    )
     p = _dim(pi, D_P)
     P = _dim(pi, D_P_)
     M = _dim(pi, D_M)
     dt = pf[_fseg(pi, FS_SCAL)]
     pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, ownr, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
-    return (n, p, dt, k * dt, k & (M - 1), pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end,
-            go_obs, gio_obs, _slot_offsets(n, Tn, E, go_mid, gio_mid)[5],
-            _slot_offsets(n, Tn, E, go_end, gio_end)[5], pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr,
-            rhsr, rhsr + n + n * n, ownr)
+    return (
+        n,
+        p,
+        dt,
+        k * dt,
+        k & (M - 1),
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        _slot_offsets(n, Tn, E, go_mid, gio_mid)[5],
+        _slot_offsets(n, Tn, E, go_end, gio_end)[5],
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        rhsr + n + n * n,
+        ownr,
+    )
 
 
 @_hot
-def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0,
-                    G, GI):
+def _group_midpoint(
+    lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI
+):
     """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
     midpoint, the lookups there, RK4's k1, k2 and k3."""
-    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
-     ownr) = _group_offsets(pi, pf, k)
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
     param_values_at(tn + 0.5 * dt, pi, pf, theta, 0, False, G, pvo)
     step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
     if method == 0:
@@ -1966,8 +2399,25 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
             # classical RK4 on the dense history
             fo = base + rhsr
             xso = base + xsr
-            _env_rhs(tn + 0.5 * dt, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo,
-                     base + wr, jac0, pvo, ec)
+            _env_rhs(
+                tn + 0.5 * dt,
+                i,
+                k,
+                hist,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                G,
+                sro,
+                GI,
+                work,
+                fo,
+                base + wr,
+                jac0,
+                pvo,
+                ec,
+            )
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + 0.5 * dt * work[k1 + l]
             _affine_apply(work, fo, G, a0_mid, n, xso, k1 + n)
@@ -1977,12 +2427,36 @@ def _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, wo
 
 
 @_hot
-def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G,
-               GI):
+def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI):
     """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
-    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
-     ownr) = _group_offsets(pi, pf, k)
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
     param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
     _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
     ec = _rhs_constants(pi, go_end, gio_end)
@@ -1994,15 +2468,34 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
         fo = base + rhsr
         xso = base + xsr
         x1 = base + x1r
-        _env_rhs(tn + dt, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo, base + wr,
-                 jac0, pvo, ec)
+        _env_rhs(
+            tn + dt,
+            i,
+            k,
+            hist,
+            sigs,
+            i * sw,
+            pi,
+            pf,
+            G,
+            sro,
+            GI,
+            work,
+            fo,
+            base + wr,
+            jac0,
+            pvo,
+            ec,
+        )
         if method == 0:
             for l in range(n):
                 work[xso + l] = hist[bk, i, H_X, l] + dt * work[k1 + 2 * n + l]
             _affine_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
             for l in range(n):
                 work[x1 + l] = hist[bk, i, H_X, l] + dt * _SIXTH * (
-                    work[k1 + l] + 2.0 * work[k1 + n + l] + 2.0 * work[k1 + 2 * n + l]
+                    work[k1 + l]
+                    + 2.0 * work[k1 + n + l]
+                    + 2.0 * work[k1 + 2 * n + l]
                     + work[k1 + 3 * n + l]
                 )
         else:
@@ -2015,9 +2508,34 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
 def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G):
     """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
     new grid point stored."""
-    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
-     ownr) = _group_offsets(pi, pf, k)
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
     M = _dim(pi, D_M)
     jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
     two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
@@ -2035,8 +2553,31 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
             param_values_at(tn + dt, pi, pf, theta, 0, False, work, pv)
             # lookups up to t_k+1 are interpolations once the point is stored
             _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
-            plant_rhs(tn + dt, work, x1, hist, i, k + 1, sigs, i * sw, pi, pf, work, pv, theta,
-                      0, False, work, base + sr2r, work, dxr, jac0, False, work, base + rhsr)
+            plant_rhs(
+                tn + dt,
+                work,
+                x1,
+                hist,
+                i,
+                k + 1,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                work,
+                pv,
+                theta,
+                0,
+                False,
+                work,
+                base + sr2r,
+                work,
+                dxr,
+                jac0,
+                False,
+                work,
+                base + rhsr,
+            )
         else:
             for l in range(n):
                 work[dxr + l] = work[dxl + l]
@@ -2045,13 +2586,39 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
 
 
 @_hot
-def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row,
-                   out, jac0, G, GI):
+def _group_observe(
+    lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row, out, jac0, G, GI
+):
     """Phase 4: the observations at t_k+1 = (k + 1) dt; G[pvo:] holds the true parameter
     values there (from phase 2)."""
-    (n, p, dt, tn, bk, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs,
-     a0_mid, a0_end, pvr, sr2r, k1r, xsr, x1r, dxlr, dxrr, rhsr, wr,
-     ownr) = _group_offsets(pi, pf, k)
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
     U = _dim(pi, D_U)
     t = (k + 1) * dt
     for r in range(max(_dim(pi, D_T) * n, 1)):
@@ -2071,14 +2638,12 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
         c = pi[p2c0 + didx]
         for i in range(lo, hi):
             if gid[i] == g:
-                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span,
-                            lc)
+                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span, lc)
     if p == 0 and _dim(pi, D_Q) == 0:
         _residual_entries(pi, pf, G, GI, go_obs, gio_obs)
     truth_o = _shared_layout(pi)[-2] - max(U, 1)
     truth_values(pi, pf, G, pvo, G, truth_o)
-    sw_obs = _slot_offsets(n, max(_dim(pi, D_T) * n, 1), max(_dim(pi, D_E), 1), go_obs,
-                           gio_obs)[6]
+    sw_obs = _slot_offsets(n, max(_dim(pi, D_T) * n, 1), max(_dim(pi, D_E), 1), go_obs, gio_obs)[6]
     nrow = 2 * n
     noise_row = ((k + 1) % block) * nrow
     uor = _row_layout(n, p, _dim(pi, D_P_), _dim(pi, D_T))[9]
@@ -2087,29 +2652,107 @@ def _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, bloc
     for i in range(lo, hi):
         if gid[i] != g:
             continue
-        _observe(i, k + 1, hist, sigs, i * sw, pi, pf, noise, i * block * nrow + noise_row, out,
-                 work, i * row + uor, G[sw_obs], G, truth_o, oc)
+        _observe(
+            i,
+            k + 1,
+            hist,
+            sigs,
+            i * sw,
+            pi,
+            pf,
+            noise,
+            i * block * nrow + noise_row,
+            out,
+            work,
+            i * row + uor,
+            G[sw_obs],
+            G,
+            truth_o,
+            oc,
+        )
         if U > 0:
-            _observe_residual(i, k + 1, hist, sigs, i * sw, pi, pf, out, theta, i * U, work,
-                              i * row, jac0, G, pvo, GI, go_obs, gio_obs, rc)
+            _observe_residual(
+                i,
+                k + 1,
+                hist,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                out,
+                theta,
+                i * U,
+                work,
+                i * row,
+                jac0,
+                G,
+                pvo,
+                GI,
+                go_obs,
+                gio_obs,
+                rc,
+            )
 
 
 @_hot
-def _step_group(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method,
-                work, row, out, jac0, G, GI):
+def _step_group(
+    lo,
+    hi,
+    gid,
+    g,
+    k,
+    theta,
+    hist,
+    kstep,
+    sigs,
+    sw,
+    pi,
+    pf,
+    noise,
+    block,
+    method,
+    work,
+    row,
+    out,
+    jac0,
+    G,
+    GI,
+):
     """Step by dt the sub-envs lo <= i < hi with gid[i] == g, all at grid point k: each phase
     computes its shared lookups once, then loops over the sub-envs."""
-    _group_midpoint(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0,
-                    G, GI)
+    _group_midpoint(
+        lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI
+    )
     _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI)
     _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G)
-    _group_observe(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row,
-                   out, jac0, G, GI)
+    _group_observe(
+        lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row, out, jac0, G, GI
+    )
 
 
 @_hot
-def _step_batch(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block, method, work,
-                row, out, jac0, gid, G, GI):
+def _step_batch(
+    lo,
+    hi,
+    mask,
+    theta,
+    hist,
+    kstep,
+    sigs,
+    sw,
+    pi,
+    pf,
+    noise,
+    block,
+    method,
+    work,
+    row,
+    out,
+    jac0,
+    gid,
+    G,
+    GI,
+):
     """Step the sub-envs lo <= i < hi where mask is true by dt (RK4, or Euler for method 1),
     grouped by grid point (`_step_group`): up to MAX_GROUPS distinct grid points share their
     lookups, a sub-env at any further one is stepped alone (the same arithmetic)."""
@@ -2136,14 +2779,56 @@ def _step_batch(lo, hi, mask, theta, hist, kstep, sigs, sw, pi, pf, noise, block
                 alone = True
         gid[i] = g
     for g in range(used):
-        _step_group(lo, hi, gid, g, GI[ko + g], theta, hist, kstep, sigs, sw, pi, pf, noise,
-                    block, method, work, row, out, jac0, G, GI)
+        _step_group(
+            lo,
+            hi,
+            gid,
+            g,
+            GI[ko + g],
+            theta,
+            hist,
+            kstep,
+            sigs,
+            sw,
+            pi,
+            pf,
+            noise,
+            block,
+            method,
+            work,
+            row,
+            out,
+            jac0,
+            G,
+            GI,
+        )
     if alone:
         for i in range(lo, hi):
             if gid[i] == -2:
                 gid[i] = MAX_GROUPS
-                _step_group(i, i + 1, gid, MAX_GROUPS, kstep[i], theta, hist, kstep, sigs, sw,
-                            pi, pf, noise, block, method, work, row, out, jac0, G, GI)
+                _step_group(
+                    i,
+                    i + 1,
+                    gid,
+                    MAX_GROUPS,
+                    kstep[i],
+                    theta,
+                    hist,
+                    kstep,
+                    sigs,
+                    sw,
+                    pi,
+                    pf,
+                    noise,
+                    block,
+                    method,
+                    work,
+                    row,
+                    out,
+                    jac0,
+                    G,
+                    GI,
+                )
 
 
 @_hot
@@ -2240,9 +2925,28 @@ def step_envs(mask, theta, hist, kstep, sigs, pi, pf, noise, method, work_all, G
         return out
     jac0 = np.empty((1, 1))
     N = mask.shape[0]
-    _step_batch(0, N, mask, theta.reshape(-1), hist, kstep, sigs.reshape(-1), sigs.shape[1], pi,
-                pf, noise.reshape(-1), noise.shape[1], method, work_all.reshape(-1),
-                work_all.shape[1], out, jac0, GI[GI.shape[0] - N:], G, GI)
+    _step_batch(
+        0,
+        N,
+        mask,
+        theta.reshape(-1),
+        hist,
+        kstep,
+        sigs.reshape(-1),
+        sigs.shape[1],
+        pi,
+        pf,
+        noise.reshape(-1),
+        noise.shape[1],
+        method,
+        work_all.reshape(-1),
+        work_all.shape[1],
+        out,
+        jac0,
+        GI[GI.shape[0] - N :],
+        G,
+        GI,
+    )
     return out
 
 
@@ -2266,15 +2970,35 @@ def step_envs_parallel(mask, theta, hist, kstep, sigs, pi, pf, noise, method, wo
     GI = np.zeros((chunks, ints), dtype=np.int64)
     gid = np.empty(N, dtype=np.int64)
     for c in nb.prange(chunks):
-        _step_batch(c * N // chunks, (c + 1) * N // chunks, mask, flat_theta, hist, kstep,
-                    flat_sigs, sigs.shape[1], pi, pf, flat_noise, noise.shape[1], method, work,
-                    row, out, jac0, gid, G[c], GI[c])
+        _step_batch(
+            c * N // chunks,
+            (c + 1) * N // chunks,
+            mask,
+            flat_theta,
+            hist,
+            kstep,
+            flat_sigs,
+            sigs.shape[1],
+            pi,
+            pf,
+            flat_noise,
+            noise.shape[1],
+            method,
+            work,
+            row,
+            out,
+            jac0,
+            gid,
+            G[c],
+            GI[c],
+        )
     return out
 
 
 @_hot
-def residual_and_jacobian_at(t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, pv, delta, jac,
-                             work, wo):
+def residual_and_jacobian_at(
+    t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, pv, delta, jac, work, wo
+):
     """Delta(t, theta) = x'(t) - f(t, theta) (32) and d Delta / d theta = -d f / d theta (35).
 
     Evaluated at grid point k (t = k dt) of sub-env i's history, theta = th[tho:tho+U], the
@@ -2296,8 +3020,31 @@ def residual_and_jacobian_at(t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, p
     b = k & (M - 1)
     for l in range(n):
         work[xso + l] = hist[b, i, H_X, l]
-    plant_rhs(t, work, xso, hist, i, k, sig, so, pi, pf, pv, 0, th, tho, True, work, sro,
-              work, fo, jac, True, work, rhso)
+    plant_rhs(
+        t,
+        work,
+        xso,
+        hist,
+        i,
+        k,
+        sig,
+        so,
+        pi,
+        pf,
+        pv,
+        0,
+        th,
+        tho,
+        True,
+        work,
+        sro,
+        work,
+        fo,
+        jac,
+        True,
+        work,
+        rhso,
+    )
     for l in range(n):
         delta[l] = xd[xdo + l] - work[fo + l]
         for c in range(U):
@@ -2307,8 +3054,9 @@ def residual_and_jacobian_at(t, k, hist, i, sig, so, pi, pf, th, tho, xd, xdo, p
 @_hot
 def residual_and_jacobian(t, k, hist, i, sig, pi, pf, theta, xdot, pv, delta, jac, work):
     """`residual_and_jacobian_at` with sig (width,), theta (U,), xdot (n,) and work whole."""
-    residual_and_jacobian_at(t, k, hist, i, sig, 0, pi, pf, theta, 0, xdot, 0, pv, delta, jac,
-                             work, 0)
+    residual_and_jacobian_at(
+        t, k, hist, i, sig, 0, pi, pf, theta, 0, xdot, 0, pv, delta, jac, work, 0
+    )
 
 
 @_jit
@@ -2336,8 +3084,31 @@ def eval_at_times(ks, hist, sig, pi, pf, theta, last, out_f, out_jac, work):
         b = k & (M - 1)
         for l in range(n):
             work[xso + l] = hist[b, 0, H_X, l]
-        plant_rhs(t, work, xso, hist, 0, last, sig, 0, pi, pf, pv, 0, theta, 0, True, work, sro,
-                  work, fo, jac, True, work, wo)
+        plant_rhs(
+            t,
+            work,
+            xso,
+            hist,
+            0,
+            last,
+            sig,
+            0,
+            pi,
+            pf,
+            pv,
+            0,
+            theta,
+            0,
+            True,
+            work,
+            sro,
+            work,
+            fo,
+            jac,
+            True,
+            work,
+            wo,
+        )
         for l in range(n):
             out_f[a, l] = work[fo + l]
             for c in range(U):
@@ -2357,8 +3128,9 @@ def residuals_of_actions(k, hist, i, sig, pi, pf, thetas, xdot, out, work):
     delta = np.empty(n)
     jac = np.empty((n, max(U, 1)))
     for a in range(thetas.shape[0]):
-        residual_and_jacobian_at(k * dt, k, hist, i, sig, 0, pi, pf, thetas[a], 0, xdot, 0, pv,
-                                 delta, jac, work, 0)
+        residual_and_jacobian_at(
+            k * dt, k, hist, i, sig, 0, pi, pf, thetas[a], 0, xdot, 0, pv, delta, jac, work, 0
+        )
         for l in range(n):
             out[a, l] = delta[l]
 

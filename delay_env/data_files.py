@@ -67,7 +67,13 @@ RRD_MAGIC = b"RRF2"
 PARQUET_MAGIC = b"PAR1"
 ZIP_MAGIC = b"PK\x03\x04"
 #: Suffixes of binary formats: such a file without its format's first bytes is not a table.
-BINARY_SUFFIXES = {".parquet": "Parquet", ".pq": "Parquet", ".npz": "npz", ".mcap": "MCAP", ".rrd": "Rerun"}
+BINARY_SUFFIXES = {
+    ".parquet": "Parquet",
+    ".pq": "Parquet",
+    ".npz": "npz",
+    ".mcap": "MCAP",
+    ".rrd": "Rerun",
+}
 
 #: npz arrays of shape (K, n) split into the columns ``<name>0..<name>{n-1}``.
 SPLIT_ARRAYS = ("x", "xdot", "u", "udot")
@@ -178,19 +184,25 @@ def read_table(
     for role, name in mapping.items():
         if name not in table.available:
             listing = _listing(table.available)
-            raise DataError(source, "columns", f"{role} = {name!r} names no column of the file ({listing})")
+            raise DataError(
+                source, "columns", f"{role} = {name!r} names no column of the file ({listing})"
+            )
     wanted = {role: mapping.get(role, role) for role in dict.fromkeys(["t", *needed, *optional])}
     for role in ["t", *needed]:
         if wanted[role] not in table.available:
             need = "every data file needs a time column" if role == "t" else "the model needs it"
-            raise DataError(source, f"column {role}", f"missing ({need}; {_listing(table.available)})")
+            raise DataError(
+                source, f"column {role}", f"missing ({need}; {_listing(table.available)})"
+            )
     present = {role: name for role, name in wanted.items() if name in table.available}
     raw = table.load(list(dict.fromkeys(present.values())), present["t"])
 
     def where(row: int, role: str) -> str:
         return f"{table.label(row)}, column {_describe(role, present[role])}"
 
-    time, start, t0 = _parse_time(source, raw[present["t"]], lambda row: where(row, "t"), table.decimal)
+    time, start, t0 = _parse_time(
+        source, raw[present["t"]], lambda row: where(row, "t"), table.decimal
+    )
     start = table.first_text(present["t"]) or start
     values = {}
     for role, name in present.items():
@@ -202,7 +214,9 @@ def read_table(
             raise DataError(source, f"column {_describe(role, name)}", reason)
         numbers, bad_row = _parse_numbers(column, table.decimal)
         if bad_row is not None:
-            raise DataError(source, where(bad_row, role), f"{_quote(column[bad_row])} is not a number")
+            raise DataError(
+                source, where(bad_row, role), f"{_quote(column[bad_row])} is not a number"
+            )
         values[role] = numbers
     return RawTable(
         source=source,
@@ -224,11 +238,17 @@ def _check_mapping(source: str, columns: Mapping[str, str] | None) -> dict[str, 
     if columns is None:
         return {}
     if not isinstance(columns, Mapping):
-        raise DataError(source, "columns", f"must be a table of role = column name, got {type(columns).__name__}")
+        raise DataError(
+            source,
+            "columns",
+            f"must be a table of role = column name, got {type(columns).__name__}",
+        )
     for role, name in columns.items():
         if not isinstance(role, str) or not ROLE_PATTERN.fullmatch(role):
             raise DataError(
-                source, "columns", f"{role!r} is not a column role (t, x<k>, xdot<k>, u<k>, udot<k> or truth_<name>)"
+                source,
+                "columns",
+                f"{role!r} is not a column role (t, x<k>, xdot<k>, u<k>, udot<k> or truth_<name>)",
             )
         if not isinstance(name, str):
             raise DataError(source, "columns", f"{role} = {name!r}: a column name must be a string")
@@ -257,7 +277,11 @@ def _check_regular_file(source: str) -> None:
 
 
 def _file_kind(mode: int) -> str:
-    kinds = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+    kinds = (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+    )
     kinds += ((stat.S_ISSOCK, "a socket"),)
     return next((name for test, name in kinds if test(mode)), "not a file")
 
@@ -337,7 +361,11 @@ class _CsvTable(_Table):
             text = sample.decode(self.encoding)
         except UnicodeDecodeError as error:
             # A multi-byte character cut by the sample's end is still UTF-8.
-            text = sample[: error.start].decode(self.encoding) if error.start > len(sample) - 4 else None
+            text = (
+                sample[: error.start].decode(self.encoding)
+                if error.start > len(sample) - 4
+                else None
+            )
             if text is None:
                 self.encoding = "latin-1"
                 text = sample.decode(self.encoding)
@@ -361,12 +389,18 @@ class _CsvTable(_Table):
         self.decimal = _sniff_decimal(self.sep, [line for _, line in numbered[1:21]])
         self.header_line = header_line
         self.first_row = numbered[1][0] if len(numbered) > 1 else header_line + 1
-        self.first_cells = [cell.strip() for cell in _split(numbered[1][1], self.sep)] if len(numbered) > 1 else []
+        self.first_cells = (
+            [cell.strip() for cell in _split(numbered[1][1], self.sep)] if len(numbered) > 1 else []
+        )
 
     def load(self, names: list[str], time_name: str) -> dict[str, Any]:
         for name in names:
             if self.names.count(name) > 1:
-                raise DataError(self.source, f"line {self.header_line}", f"column {name!r} appears twice in the header")
+                raise DataError(
+                    self.source,
+                    f"line {self.header_line}",
+                    f"column {name!r} appears twice in the header",
+                )
         positions = {name: self.names.index(name) for name in names}
         try:
             frame = self._read(positions, {position: np.float64 for position in positions.values()})
@@ -375,7 +409,9 @@ class _CsvTable(_Table):
             frame = self._read(positions, {})
         if len(frame) == 0:
             raise DataError(self.source, "", "no data rows")
-        return {name: frame[position].reset_index(drop=True) for name, position in positions.items()}
+        return {
+            name: frame[position].reset_index(drop=True) for name, position in positions.items()
+        }
 
     def _read(self, positions: dict[str, int], float_positions: dict[int, Any]) -> pd.DataFrame:
         dtypes = {position: float_positions.get(position, str) for position in positions.values()}
@@ -409,7 +445,9 @@ class _CsvTable(_Table):
             self.encoding = "latin-1"  # UTF-8 at the start only: every byte is a latin-1 character
             return self._read(positions, float_positions)
         except OSError as error:
-            raise DataError(self.source, "", f"cannot read the file ({error.strerror or error})") from None
+            raise DataError(
+                self.source, "", f"cannot read the file ({error.strerror or error})"
+            ) from None
 
     def label(self, row: int) -> str:
         return f"line {self._line_of(row)}"
@@ -475,7 +513,9 @@ class _ParquetTable(_Table):
         try:
             schema = parquet.read_schema(source)
         except Exception as error:  # pyarrow raises its own error types for a damaged file
-            raise DataError(source, "", f"not a table (cannot be read as Parquet: {error})") from None
+            raise DataError(
+                source, "", f"not a table (cannot be read as Parquet: {error})"
+            ) from None
         self.available = tuple(schema.names)
         stored = schema.metadata or {}
         self.meta = {
@@ -519,7 +559,9 @@ class _NpzTable(_Table):
             raise DataError(source, "", f"not a table (cannot be read as npz: {error})") from None
         self.arrays: dict[str, np.ndarray] = {}
         for key, array in loaded.items():
-            if array.ndim == 1 or (array.ndim == 2 and array.shape[1] == 1 and key not in SPLIT_ARRAYS):
+            if array.ndim == 1 or (
+                array.ndim == 2 and array.shape[1] == 1 and key not in SPLIT_ARRAYS
+            ):
                 self.arrays[key] = array.reshape(-1)
         for key in SPLIT_ARRAYS:
             if key in loaded and loaded[key].ndim in (1, 2):
@@ -527,7 +569,9 @@ class _NpzTable(_Table):
                 for index in range(block.shape[1]):
                     self.arrays.setdefault(f"{key}{index}", block[:, index])
         if not self.arrays:
-            raise DataError(source, "", "not a table (a zip archive without 1-D or 2-D numpy arrays)")
+            raise DataError(
+                source, "", "not a table (a zip archive without 1-D or 2-D numpy arrays)"
+            )
         self.available = tuple(self.arrays)
 
     def load(self, names: list[str], time_name: str) -> dict[str, Any]:
@@ -574,7 +618,9 @@ class _LogTable(_Table):
         steps = len(episode.time)
         reset_time = _floats(initial.get("t"), 1)[0]
         reset_time = reset_time if np.isfinite(reset_time) else 0.0
-        self.columns: dict[str, np.ndarray] = {"t": np.concatenate([[reset_time], np.asarray(episode.time, float)])}
+        self.columns: dict[str, np.ndarray] = {
+            "t": np.concatenate([[reset_time], np.asarray(episode.time, float)])
+        }
         for key in ("x", "xdot", "u", "udot"):
             series = episode.data.get(f"obs/{key}")
             if series is None:
@@ -587,7 +633,9 @@ class _LogTable(_Table):
         unknowns = [str(name) for name in self.meta.get("unknowns") or ()]
         if truth is not None:
             truth = np.asarray(truth, np.float64).reshape(steps, -1)
-            if len(unknowns) == truth.shape[1] and all(ROLE_PATTERN.fullmatch(f"truth_{name}") for name in unknowns):
+            if len(unknowns) == truth.shape[1] and all(
+                ROLE_PATTERN.fullmatch(f"truth_{name}") for name in unknowns
+            ):
                 for index, name in enumerate(unknowns):
                     self.columns[f"truth_{name}"] = np.concatenate([[np.nan], truth[:, index]])
         self.available = tuple(self.columns)
@@ -640,11 +688,17 @@ def _parse_time(
         bad = np.flatnonzero(stamps.isna().to_numpy())
         if bad.size:
             row = int(bad[0])
-            kind = "a time (seconds or a date-time)" if row == 0 else "a date-time (the first time is)"
+            kind = (
+                "a time (seconds or a date-time)" if row == 0 else "a date-time (the first time is)"
+            )
             raise DataError(source, where(row), f"{_quote(texts[row])} is not {kind}")
     nanoseconds = _nanoseconds(stamps)
     _refuse_unordered(source, nanoseconds, texts, where)
-    return (nanoseconds - nanoseconds[0]).astype(np.float64) / 1e9, str(texts[0]), float(nanoseconds[0]) / 1e9
+    return (
+        (nanoseconds - nanoseconds[0]).astype(np.float64) / 1e9,
+        str(texts[0]),
+        float(nanoseconds[0]) / 1e9,
+    )
 
 
 def _seconds_from_numbers(
@@ -664,14 +718,18 @@ def _refuse_missing_time(source: str, missing: np.ndarray, where: Callable[[int]
         raise DataError(source, where(int(rows[0])), "the time is missing (every row needs one)")
 
 
-def _refuse_unordered(source: str, stamps: np.ndarray, texts: Any, where: Callable[[int], str]) -> None:
+def _refuse_unordered(
+    source: str, stamps: np.ndarray, texts: Any, where: Callable[[int], str]
+) -> None:
     steps = np.diff(stamps)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         row = int(bad[0]) + 1
         if steps[row - 1] == 0:
             raise DataError(source, where(row), f"time repeats ({texts[row]})")
-        raise DataError(source, where(row), f"time goes backwards ({texts[row]} after {texts[row - 1]})")
+        raise DataError(
+            source, where(row), f"time goes backwards ({texts[row]} after {texts[row - 1]})"
+        )
 
 
 class _Spelling:
@@ -714,7 +772,9 @@ def _parse_numbers(raw: Any, decimal: str = ".") -> tuple[np.ndarray, int | None
         missing = _is_missing_text(texts)
         if decimal == ",":
             texts = texts.str.replace(",", ".", regex=False)
-        numbers = pd.to_numeric(texts.where(~missing, "nan"), errors="coerce").to_numpy(np.float64, na_value=np.nan)
+        numbers = pd.to_numeric(texts.where(~missing, "nan"), errors="coerce").to_numpy(
+            np.float64, na_value=np.nan
+        )
         bad = np.flatnonzero(np.isnan(numbers) & ~missing)
         if bad.size:
             return numbers, int(bad[0])

@@ -18,8 +18,15 @@ from .plant import Plant, draw_guesses
 from .scenario_types import Scenario
 
 __all__ = [
-    "DelayIdEnv", "action_space_for", "as_action", "make_model", "model_for",
-    "observation_keys", "observation_space_for", "reset_mask", "resolve_scenario",
+    "DelayIdEnv",
+    "action_space_for",
+    "as_action",
+    "make_model",
+    "model_for",
+    "observation_keys",
+    "observation_space_for",
+    "reset_mask",
+    "resolve_scenario",
     "seed_generators",
 ]
 
@@ -73,8 +80,9 @@ def seed_generators(rngs: list, seed, mask: np.ndarray) -> None:
     if seed is None:
         return
     count = len(rngs)
-    seeds = [int(seed) + i for i in range(count)] if isinstance(seed, (int, np.integer)) \
-        else list(seed)
+    seeds = (
+        [int(seed) + i for i in range(count)] if isinstance(seed, (int, np.integer)) else list(seed)
+    )
     if len(seeds) != count:
         raise ValueError(f"seed must be an int or a list of {count} ints")
     for i in np.flatnonzero(mask):
@@ -135,9 +143,7 @@ def parse_reset_options(options, sc: Scenario) -> dict:
             raise ValueError(f"options['guess'][{name!r}] must be a finite number, got {value!r}")
         u = next(u for u in sc.unknowns if name in (u.name, *u.action_names))
         if not (u.low <= value <= u.high):
-            raise ValueError(
-                f"options['guess'][{name!r}] = {value} is outside [{u.low}, {u.high}]"
-            )
+            raise ValueError(f"options['guess'][{name!r}] = {value} is outside [{u.low}, {u.high}]")
     return {"guess": guess, "reset_mask": options.get("reset_mask")}
 
 
@@ -149,12 +155,15 @@ def as_action(action, shape: tuple[int, ...], unknowns) -> np.ndarray:
     else:
         raw = np.asarray(action)
         if raw.dtype.kind not in "fiu":
-            raise ValueError(f"action must be real numbers (the estimates of {list(unknowns)}), "
-                             f"got an array of {raw.dtype}")
+            raise ValueError(
+                f"action must be real numbers (the estimates of {list(unknowns)}), "
+                f"got an array of {raw.dtype}"
+            )
         a = raw.astype(np.float64)
     if a.shape != shape:
-        raise ValueError(f"action must have shape {shape} (unknowns {unknowns}), "
-                         f"got shape {a.shape}")
+        raise ValueError(
+            f"action must have shape {shape} (unknowns {unknowns}), got shape {a.shape}"
+        )
     return a
 
 
@@ -290,7 +299,10 @@ class DelayIdEnv(gym.Env):
         self._U = sc.action_size
         self._action_shape = (self._U,)
         self._obs_keys = observation_keys(sc, lay)
-        if type(self).step is DelayIdEnv.step and type(self)._observation is DelayIdEnv._observation:
+        if (
+            type(self).step is DelayIdEnv.step
+            and type(self)._observation is DelayIdEnv._observation
+        ):
             # Every observation and info array of a step is a slice of that step's fresh output
             # row, at the same place every step: an episode logger may copy the row alone.
             self.metadata = {**self.metadata, "row_views": True}

@@ -96,9 +96,10 @@ conditions of the whole model (Definition 1), while a scenario fixes its initial
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -379,10 +380,16 @@ class IdentifiabilityReport:
             "h0_singular_spans": None
             if self.h0_singular_spans is None
             else [[a, b] for a, b in self.h0_singular_spans],
-            "rank_condition": None if self.rank_condition is None else self.rank_condition.to_dict(),
-            "input_richness": None if self.input_richness is None else self.input_richness.to_dict(),
+            "rank_condition": None
+            if self.rank_condition is None
+            else self.rank_condition.to_dict(),
+            "input_richness": None
+            if self.input_richness is None
+            else self.input_richness.to_dict(),
             "windows": [w.to_dict() for w in self.windows],
-            "thresholds": {k: list(v) if isinstance(v, tuple) else v for k, v in self.thresholds.items()},
+            "thresholds": {
+                k: list(v) if isinstance(v, tuple) else v for k, v in self.thresholds.items()
+            },
         }
 
     def format(self) -> str:
@@ -397,7 +404,11 @@ class IdentifiabilityReport:
             "",
         ]
         if self.identifiable:
-            when = "" if self.identifiable_from is None else f" from t = {self.identifiable_from:.4g} s"
+            when = (
+                ""
+                if self.identifiable_from is None
+                else f" from t = {self.identifiable_from:.4g} s"
+            )
             lines.append(f"VERDICT: identifiable{when}")
         else:
             lines.append("VERDICT: NOT identifiable")
@@ -417,9 +428,12 @@ class IdentifiabilityReport:
             "  per unknown, sqrt(G_kk): "
             + ", ".join(
                 f"{k} {_fmt(v)}"
-                + (f" ({_fmt(self.sensitivity_smooth[k])} from g, {self.impulses[k]} "
-                   f"jump{'s' * (self.impulses[k] != 1)})"
-                   if self.impulses.get(k) else "")
+                + (
+                    f" ({_fmt(self.sensitivity_smooth[k])} from g, {self.impulses[k]} "
+                    f"jump{'s' * (self.impulses[k] != 1)})"
+                    if self.impulses.get(k)
+                    else ""
+                )
                 for k, v in self.sensitivity.items()
             ),
             "  identifiable_from (cumulative G informative from then on): "
@@ -784,8 +798,10 @@ def weak_controllability(
     from sympy.polys.matrices import DomainMatrix
 
     nabla = sympy.Symbol(symbol)
-    A_list = [sympy.Matrix([[_exact(v) for v in row] for row in np.asarray(a, dtype=object).tolist()])
-              for a in A]
+    A_list = [
+        sympy.Matrix([[_exact(v) for v in row] for row in np.asarray(a, dtype=object).tolist()])
+        for a in A
+    ]
     if not A_list:
         raise ValueError("A needs at least A_0")
     n = A_list[0].shape[0]
@@ -808,9 +824,9 @@ def weak_controllability(
     for i, b in enumerate(B_rows):
         if p:
             B_nabla += sympy.Matrix([[_exact(v) for v in row] for row in b.tolist()]) * nabla**i
-    multiples = tuple(
-        i for i, a in enumerate(A_list) if any(v != 0 for v in a)
-    ) + tuple(i for i, b in enumerate(B_rows) if p and any(v != 0 for v in b.ravel()))
+    multiples = tuple(i for i, a in enumerate(A_list) if any(v != 0 for v in a)) + tuple(
+        i for i, b in enumerate(B_rows) if p and any(v != 0 for v in b.ravel())
+    )
     multiples = tuple(sorted(set(multiples)))
     if p == 0:
         return RankCondition(0, n, False, base_delay, multiples, "[] (no input)", None)
@@ -908,6 +924,7 @@ def rank_condition(
             "rank condition (6) not applicable: distributed delays (model 18/21); section 1.1's "
             "conditions 1-2 cover them"
         )
+
     def constant(ref) -> float | None:
         if isinstance(ref, str):
             p = sc.param(ref)
@@ -981,7 +998,11 @@ def jump_vectors(signal: InputSignal, t_start: float, t_end: float):
     times: set[float] = set()
     for m in range(p):
         for tj in signal.jump_t[m]:
-            if math.isfinite(tj) and t_start <= tj <= t_end and not (signal.past is not None and tj < 0):
+            if (
+                math.isfinite(tj)
+                and t_start <= tj <= t_end
+                and not (signal.past is not None and tj < 0)
+            ):
                 times.add(float(tj))
     if signal.past is not None and t_start <= 0.0 <= t_end:
         times.add(0.0)
@@ -1001,9 +1022,7 @@ def jump_vectors(signal: InputSignal, t_start: float, t_end: float):
     return ts[keep], U[keep]
 
 
-def input_richness(
-    jumps, *, times: Sequence[float] = (), rtol: float = 1e-9
-) -> InputRichness:
+def input_richness(jumps, *, times: Sequence[float] = (), rtol: float = 1e-9) -> InputRichness:
     """Condition (9): rank [U_0(D), ..., U_L(D)] = q, U_l(D) from (10).
 
     Parameters
@@ -1038,8 +1057,14 @@ def input_richness(
         rank = int(np.sum(sv > rtol * sv.max())) if sv.size and sv.max() > 0 else 0
         if rank > best_rank or best_sv.size == 0:
             best_rank, best_sv = rank, sv
-    return InputRichness(best_rank, q, best_rank == q, k, tuple(float(s) for s in times),
-                         tuple(float(s) for s in best_sv))
+    return InputRichness(
+        best_rank,
+        q,
+        best_rank == q,
+        k,
+        tuple(float(s) for s in times),
+        tuple(float(s) for s in best_sv),
+    )
 
 
 # =========================================================================================
@@ -1157,15 +1182,21 @@ def check(
         if u.kind == "param":
             _param_series(sc, u.name, np.zeros(1))
         elif not all(math.isfinite(v) for v in sc.kernel(u.name).weight_value):
-            raise ValueError(f"kernel {u.name} is hidden (a masked scenario): identifiability "
-                             "needs the truth")
+            raise ValueError(
+                f"kernel {u.name} is hidden (a masked scenario): identifiability needs the truth"
+            )
     horizon = sc.duration if duration is None else float(duration)
     if not horizon > 0:
         raise ValueError(f"duration must be > 0, got {duration!r}")
     horizon = min(horizon, max_steps * sc.dt)
     trajectory = simulate(sc, seed=seed, duration=horizon)
     return analyse_trajectory(
-        trajectory, seed=seed, window=window, tol=tol, rcond=rcond, radii=radii,
+        trajectory,
+        seed=seed,
+        window=window,
+        tol=tol,
+        rcond=rcond,
+        radii=radii,
         max_samples=max_samples,
     )
 
@@ -1213,8 +1244,9 @@ def analyse_trajectory(
     r = len(delay_names)
     truth = trajectory.truth[steps]
     if window is None:
-        longest = max((float(np.max(trajectory.truth[:, names.index(d)])) for d in delay_names),
-                      default=0.0)
+        longest = max(
+            (float(np.max(trajectory.truth[:, names.index(d)])) for d in delay_names), default=0.0
+        )
         if r:
             window = min(max(longest, horizon / 20, 10 * sc.dt), horizon / 2)
         else:
@@ -1228,9 +1260,31 @@ def analyse_trajectory(
 
     if U == 0:
         return IdentifiabilityReport(
-            sc.name, seed, (), horizon, window, K, step, True, [],
-            notes + ["the scenario has no unknowns: nothing to identify"], 0.0, math.nan,
-            math.nan, {}, {}, {}, math.nan, math.nan, None, [], [], None, None, None, thresholds,
+            sc.name,
+            seed,
+            (),
+            horizon,
+            window,
+            K,
+            step,
+            True,
+            [],
+            notes + ["the scenario has no unknowns: nothing to identify"],
+            0.0,
+            math.nan,
+            math.nan,
+            {},
+            {},
+            {},
+            math.nan,
+            math.nan,
+            None,
+            [],
+            [],
+            None,
+            None,
+            None,
+            thresholds,
         )
 
     # ---- the terms, their size s2, and the sensitivity S = dDelta/dtheta ---------------
@@ -1361,11 +1415,23 @@ def analyse_trajectory(
                 h0_times = tuple(_time(v) for v in t[i0[w] : i1[w]][sel])
                 h0_det = float(abs(np.linalg.det(rows)))
                 h0_mcond = float(np.linalg.cond(rows))
-        windows.append(WindowStats(
-            a, b, float(lmin_w[w]), float(cond_w[w]), bool(ok_w[w]),
-            float(lminH_w[w]) if r else None, float(condH_w[w]) if r else None,
-            bool(okH_w[w]) if r else None, h0_times, h0_det, h0_mcond, c1w, c1nw,
-        ))
+        windows.append(
+            WindowStats(
+                a,
+                b,
+                float(lmin_w[w]),
+                float(cond_w[w]),
+                bool(ok_w[w]),
+                float(lminH_w[w]) if r else None,
+                float(condH_w[w]) if r else None,
+                bool(okH_w[w]) if r else None,
+                h0_times,
+                h0_det,
+                h0_mcond,
+                c1w,
+                c1nw,
+            )
+        )
     c1, c1n = c1_over(0, K)
     G_all, lmin_all, cond_all, ok_all = Gw[-1], float(lmin_w[-1]), float(cond_w[-1]), bool(ok_w[-1])
     total_s2 = c[-1]
@@ -1402,9 +1468,12 @@ def analyse_trajectory(
     rms_terms = math.sqrt(float(np.mean(s2)))
     at_rest = rms_terms > 0 and math.sqrt(float(np.mean((xdot**2).sum(1)))) <= tol * rms_terms
     past_constant = len(set(sc.initial.past_x)) == 1 and not np.any(
-        np.asarray(sc.initial.x0) - _past_at_zero(sc))
+        np.asarray(sc.initial.x0) - _past_at_zero(sc)
+    )
     input_constant = p == 0 or (
-        not np.any(trajectory.udot) and richness is None and not np.any(u_past - u_past[:1])
+        not np.any(trajectory.udot)
+        and richness is None
+        and not np.any(u_past - u_past[:1])
         and not np.any(trajectory.u - u_past[:1])
     )
     true_delays = [float(truth[0, names.index(d)]) for d in delay_names]
@@ -1414,24 +1483,33 @@ def analyse_trajectory(
             what = ", ".join(names)
             reasons.append(
                 f"the state stays at 0 and there is no input: Delta does not depend on {what} "
-                "(x ≡ 0)" if p == 0 else
-                "the state stays at 0 and the input is identically 0: Delta does not depend on "
+                "(x ≡ 0)"
+                if p == 0
+                else "the state stays at 0 and the input is identically 0: Delta does not depend on "
                 f"{what} (x ≡ 0, u ≡ 0)"
             )
             explained = list(names)
         elif at_rest and past_constant and input_constant and delay_names:
             reasons.append(
-                ("constant input at equilibrium: " if p > 0 else
-                 "the state rests at an equilibrium without input: ")
+                (
+                    "constant input at equilibrium: "
+                    if p > 0
+                    else "the state rests at an equilibrium without input: "
+                )
                 + "x' ≡ 0 and every delayed value x(t - h), u(t - h) equals the current one, so "
                 f"Delta does not depend on the delays {', '.join(delay_names)} (g ≡ 0, eq. 35)"
             )
             explained = list(delay_names)
         if not ok_all:
             zero = [name for name in names if sensitivity[name] < tol]
-            late = [d for d in delay_names if d in zero and d not in explained
-                    and float(np.min(trajectory.truth[:, names.index(d)])) >= horizon
-                    and len(set(sc.initial.past_x)) == 1]
+            late = [
+                d
+                for d in delay_names
+                if d in zero
+                and d not in explained
+                and float(np.min(trajectory.truth[:, names.index(d)])) >= horizon
+                and len(set(sc.initial.past_x)) == 1
+            ]
             if late:
                 reasons.append(
                     f"the episode ({horizon:g} s) ends before t = {', '.join(late)}: the delayed "
@@ -1468,11 +1546,17 @@ def analyse_trajectory(
                 "(c1 = inf): another value of the unknowns explains the data as well"
             )
         if not np.any(ok_w):
-            reasons.append("the sensitivity Gram matrix (eq. 35) is singular over the whole episode")
+            reasons.append(
+                "the sensitivity Gram matrix (eq. 35) is singular over the whole episode"
+            )
         if r and not np.any(okH_w):
             reasons.append("H0 (Lemma 1) is singular over the whole episode")
-        if (rank_result is not None and rank_result.satisfied and r == U
-                and len(set(true_delays)) == r):
+        if (
+            rank_result is not None
+            and rank_result.satisfied
+            and r == U
+            and len(set(true_delays)) == r
+        ):
             # Definition 1 identifies all of r, A_i, B_i, h_i: with known matrices, the delays
             notes.append(
                 "the rank condition (6) holds, so a sufficiently rich input (section 1.2, e.g. "
@@ -1485,8 +1569,10 @@ def analyse_trajectory(
             why = (
                 ": until t = h the delayed state x(t - h) is the constant initial function, "
                 "so g = 0 (35)"
-                if len(set(sc.initial.past_x)) == 1 and delay_names
-                and identifiable_from <= longest + 2 * ds else ""
+                if len(set(sc.initial.past_x)) == 1
+                and delay_names
+                and identifiable_from <= longest + 2 * ds
+                else ""
             )
             notes.append(
                 f"before t = {identifiable_from:.4g} s the data do not determine the unknowns "
@@ -1503,8 +1589,7 @@ def analyse_trajectory(
                 "Lemma 1's sufficient condition (H0 nonsingular) is not met anywhere, but the "
                 "sensitivity Gram matrix shows local identifiability"
             )
-    jump_only = [d for d in delay_names
-                 if sensitivity_smooth[d] < tol and impulse_count[d] > 0]
+    jump_only = [d for d in delay_names if sensitivity_smooth[d] < tol and impulse_count[d] > 0]
     if jump_only:
         notes.append(
             f"g (35) vanishes between the jumps for {', '.join(jump_only)}: the information "
@@ -1518,12 +1603,36 @@ def analyse_trajectory(
     if short:
         identifiable = False
         what = ", ".join(f"{d} = {v:g} s" for d, v in short)
-        reasons.insert(0, f"the delay{'s' * (len(short) > 1)} {what} {'are' if len(short) > 1 else 'is'}"
-                       f" shorter than the step dt = {sc.dt:g} s: samples dt apart cannot resolve "
-                       "it (make dt at most the shortest delay)")
+        reasons.insert(
+            0,
+            f"the delay{'s' * (len(short) > 1)} {what} {'are' if len(short) > 1 else 'is'}"
+            f" shorter than the step dt = {sc.dt:g} s: samples dt apart cannot resolve "
+            "it (make dt at most the shortest delay)",
+        )
     return IdentifiabilityReport(
-        sc.name, seed, names, horizon, window, K, step, identifiable, reasons, notes,
-        identifiable_from, lmin_all, cond_all, sensitivity, sensitivity_smooth, impulse_count,
-        c1, c1n, h0_min_all, windows, singular_spans, h0_singular_spans, rank_result, richness,
+        sc.name,
+        seed,
+        names,
+        horizon,
+        window,
+        K,
+        step,
+        identifiable,
+        reasons,
+        notes,
+        identifiable_from,
+        lmin_all,
+        cond_all,
+        sensitivity,
+        sensitivity_smooth,
+        impulse_count,
+        c1,
+        c1n,
+        h0_min_all,
+        windows,
+        singular_spans,
+        h0_singular_spans,
+        rank_result,
+        richness,
         thresholds,
     )

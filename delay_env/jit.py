@@ -16,7 +16,8 @@ stops calling it (a literal specialisation would appear again).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 from numba.core import types
@@ -39,8 +40,9 @@ def typed_by_type(dispatcher):
     by_value = dispatcher.get_call_template
 
     def get_call_template(args, kws):
-        return by_value(tuple(types.unliteral(a) for a in args),
-                        {k: types.unliteral(v) for k, v in kws.items()})
+        return by_value(
+            tuple(types.unliteral(a) for a in args), {k: types.unliteral(v) for k, v in kws.items()}
+        )
 
     dispatcher.get_call_template = get_call_template
     return dispatcher

@@ -34,8 +34,10 @@ def _require_plant_memory(sc: Scenario, N: int, history: int | None) -> None:
     sines, jumps = input_capacity(sc)
     per_env = 5 * M * n + 2 * block * n + core.signal_width(sc.inputs, sines, jumps)
     if history is None:
-        what = (f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
-                f"{N} sub-env{'s' if N != 1 else ''} of {n} state{'s' if n != 1 else ''})")
+        what = (
+            f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
+            f"{N} sub-env{'s' if N != 1 else ''} of {n} state{'s' if n != 1 else ''})"
+        )
         where = history_cause(sc)
     else:
         what = f"a stored trajectory of {M:.3g} grid points ({sc.duration:g} s at dt = {sc.dt:g} s)"
@@ -51,7 +53,8 @@ def refuse_model(scenario: Scenario) -> None:
         from .scenario import ScenarioError
 
         raise ScenarioError(
-            scenario.origin, missing[0],
+            scenario.origin,
+            missing[0],
             f"a model without {', '.join(missing)} cannot be simulated; fit it to data "
             "(delay-id fit DATA --model MODEL, or the delay_env/Recorded-v0 environment)",
         )
@@ -100,8 +103,11 @@ class Plant:
         _require_plant_memory(scenario, N, history)
         self.sines, self.jumps = input_capacity(scenario)
         self.pi, self.pf = core.pack_plant(
-            scenario, sines=self.sines, jumps=self.jumps,
-            divergence_bound=divergence_bound, history=history,
+            scenario,
+            sines=self.sines,
+            jumps=self.jumps,
+            divergence_bound=divergence_bound,
+            history=history,
         )
         self.history_length = int(self.pi[self.pi[core.IS_DIMS] + core.D_M])
         self.hist = np.zeros((self.history_length, N, 5, n))
@@ -135,8 +141,9 @@ class Plant:
                 self.sigs[i, : self.signal_width] = signal.pack(self.sines, self.jumps)
             if self.noise_std > 0:
                 self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
-        return core.reset_envs(mask, self.hist, self.kstep, self.sigs, self.pi, self.pf,
-                               self.noise, self.work)
+        return core.reset_envs(
+            mask, self.hist, self.kstep, self.sigs, self.pi, self.pf, self.noise, self.work
+        )
 
     def step(self, theta: np.ndarray, rngs=None, mask: np.ndarray | None = None) -> np.ndarray:
         """Advance the sub-envs of `mask` by dt holding the estimates theta (N, U).
@@ -153,8 +160,19 @@ class Plant:
                 saved = [(i, rngs[i].bit_generator.state, self.noise[i].copy()) for i in due]
                 for i in due:
                     self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
-        out = self._step(mask, theta, self.hist, self.kstep, self.sigs, self.pi, self.pf,
-                         self.noise, self._method_code, self.work, *self._shared)
+        out = self._step(
+            mask,
+            theta,
+            self.hist,
+            self.kstep,
+            self.sigs,
+            self.pi,
+            self.pf,
+            self.noise,
+            self._method_code,
+            self.work,
+            *self._shared,
+        )
         if saved is not None and (out[:, self.layout.code] > 0.0).any():
             for i, state, block_values in saved:
                 rngs[i].bit_generator.state = state
@@ -252,7 +270,9 @@ class Trajectory:
         theta = self.truth[0] if theta is None else np.asarray(theta, dtype=np.float64)
         if theta.shape != (U,):
             raise ValueError(f"theta must have shape ({U},), got {theta.shape}")
-        ks = np.arange(self.t.size, dtype=np.int64) if steps is None else np.asarray(steps, np.int64)
+        ks = (
+            np.arange(self.t.size, dtype=np.int64) if steps is None else np.asarray(steps, np.int64)
+        )
         f = np.zeros((ks.size, sc.states))
         jac = np.zeros((ks.size, sc.states, U))
         lk = self.lookup
@@ -304,11 +324,25 @@ def simulate(
     idx = np.arange(steps + 1) % M
     x = plant.hist[idx, 0, core.H_X].copy()
     xdot = plant.hist[idx, 0, core.H_XDR].copy()
-    lookup = HistoryLookup(plant.hist, plant.sigs[0], plant.pi, plant.pf, int(plant.kstep[0]),
-                           plant.work[0], plant.signals[0])
+    lookup = HistoryLookup(
+        plant.hist,
+        plant.sigs[0],
+        plant.pi,
+        plant.pf,
+        int(plant.kstep[0]),
+        plant.work[0],
+        plant.signals[0],
+    )
     return Trajectory(
-        scenario, rows[:, lay.t][:, 0].copy(), x, xdot, rows[:, lay.u].copy(),
-        rows[:, lay.udot].copy(), rows[:, lay.w].copy(), rows[:, lay.truth].copy(), lookup,
+        scenario,
+        rows[:, lay.t][:, 0].copy(),
+        x,
+        xdot,
+        rows[:, lay.u].copy(),
+        rows[:, lay.udot].copy(),
+        rows[:, lay.w].copy(),
+        rows[:, lay.truth].copy(),
+        lookup,
     )
 
 

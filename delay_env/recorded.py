@@ -110,8 +110,9 @@ def recorded_past_points(models: Sequence[dict]) -> int:
     return lengths.pop() if lengths else 0
 
 
-def fill_recorded_pasts(hist: np.ndarray, models: Sequence[dict], pi: np.ndarray,
-                        pf: np.ndarray) -> None:
+def fill_recorded_pasts(
+    hist: np.ndarray, models: Sequence[dict], pi: np.ndarray, pf: np.ndarray
+) -> None:
     """Store each model's recorded past in its sub-env's history (`core.fill_past`)."""
     for i, m in enumerate(models):
         past = m.get("past")
@@ -223,8 +224,9 @@ def derivative_window(recording: Recording, noise_std: float) -> float | None:
     return 2.0 * q_max * dt
 
 
-def _recorded_past(x: np.ndarray, xdot: np.ndarray | None, dt: float, window: float | None,
-                   noisy: bool) -> RecordedPast:
+def _recorded_past(
+    x: np.ndarray, xdot: np.ndarray | None, dt: float, window: float | None, noisy: bool
+) -> RecordedPast:
     """The recorded past from its own samples x (W + 1, n) alone (nothing after t = 0): x' the
     measured one or the centred fit's, and on noisy data x the fit's values too (so that x(0)
     and the delayed values it gives carry less of the noise)."""
@@ -357,19 +359,28 @@ def bind(model: Scenario, recording: Recording, segment: Segment) -> RecordedEpi
     past_u = None if W > 0 or model.input.past is None else np.asarray(model.input.past)
     if p > 0:
         udot_all = recording.udot[window] if recording.udot is not None else None
-        signal = sampled_input(-W * dt, dt, u_all, slopes=udot_all, hold=recording.hold,
-                               past=past_u)
+        signal = sampled_input(
+            -W * dt, dt, u_all, slopes=udot_all, hold=recording.hold, past=past_u
+        )
         udot_all = signal.derivative(dt * np.arange(-W, segment.stop - segment.window - W))
         udot_all = np.asarray(udot_all).reshape(-1, p)
     else:
         signal = sampled_input(0.0, dt, np.zeros((1, 0)))
         udot_all = np.zeros((x_all.shape[0], 0))
     if W > 0:
-        past = _recorded_past(x_all[: W + 1], recording.xdot[window][: W + 1] if measured
-                              else None, dt, window_seconds, noise > 0.0)
+        past = _recorded_past(
+            x_all[: W + 1],
+            recording.xdot[window][: W + 1] if measured else None,
+            dt,
+            window_seconds,
+            noise > 0.0,
+        )
         # held before -W dt, where no lookup reaches
-        initial = Initial(past_x=(tuple(float(v) for v in past.values[0]),),
-                          x0=tuple(float(v) for v in past.values[-1]), given=False)
+        initial = Initial(
+            past_x=(tuple(float(v) for v in past.values[0]),),
+            x0=tuple(float(v) for v in past.values[-1]),
+            given=False,
+        )
     else:
         past, initial = None, model.initial  # the model's [initial]: the plant before the data
     params, forcing = _shift_time(model, offset)
@@ -425,20 +436,27 @@ def episode_trajectory(ep: RecordedEpisode, theta: np.ndarray) -> Trajectory:
     S = ep.steps
     capacity = signal_capacity(sc, [ep.signal])
     W = ep.segment.past_points
-    require_memory(8.0 * 5 * sc.states * (core.ring_size(S + 8) + W + 1),
-                   f"the stored trajectory of {S:.3g} samples", ep.recording.source, "")
+    require_memory(
+        8.0 * 5 * sc.states * (core.ring_size(S + 8) + W + 1),
+        f"the stored trajectory of {S:.3g} samples",
+        ep.recording.source,
+        "",
+    )
     pi, pf = core.pack_plant(sc, **capacity._asdict(), history=S + 8, past_points=W)
     hist = np.zeros((core.history_rows(pi), 1, 5, sc.states))
     if ep.past is not None:
         core.fill_past(hist, 0, ep.past.values, ep.past.slopes, pi, pf)
-    core.history_fill(hist, 0, np.ascontiguousarray(ep.x), np.ascontiguousarray(ep.xdot_estimate),
-                      pi, pf)
+    core.history_fill(
+        hist, 0, np.ascontiguousarray(ep.x), np.ascontiguousarray(ep.xdot_estimate), pi, pf
+    )
     sig = pack_signals([ep.signal], capacity, sc.inputs)[0]
     work = np.zeros(core.work_size(sc) + len(sc.terms) * sc.states + 2 * sc.states + 16)
     t = sc.dt * np.arange(S + 1)
     if sc.forcing is not None:
-        w = np.asarray(sc.forcing.amplitude)[None, :] * np.sin(
-            sc.forcing.omega * t + sc.forcing.phase)[:, None]
+        w = (
+            np.asarray(sc.forcing.amplitude)[None, :]
+            * np.sin(sc.forcing.omega * t + sc.forcing.phase)[:, None]
+        )
     else:
         w = np.zeros((S + 1, sc.states))
     truth = np.broadcast_to(theta, (S + 1, theta.size)).copy()

@@ -53,8 +53,12 @@ def recording_for(model: Scenario, data, columns: Mapping[str, str] | None = Non
         return data
     if data is None:
         if model.data is None:
-            raise ScenarioError(model.origin, "data", "the model names no data file: give one "
-                                "(data=FILE, or a [data] table with file = \"...\")")
+            raise ScenarioError(
+                model.origin,
+                "data",
+                "the model names no data file: give one "
+                '(data=FILE, or a [data] table with file = "...")',
+            )
         data = model.data.file
     spec = model.data
     mapping = dict(spec.columns) if spec is not None else {}
@@ -63,9 +67,13 @@ def recording_for(model: Scenario, data, columns: Mapping[str, str] | None = Non
     if dt is None and np.isfinite(model.dt):
         dt = model.dt
     return load_recording(
-        os.fspath(data), states=model.states, inputs=model.inputs,
-        unknowns=[u.name for u in model.unknowns if u.kind == "param"], columns=mapping or None,
-        dt=dt, hold=spec.hold if spec is not None else "auto",
+        os.fspath(data),
+        states=model.states,
+        inputs=model.inputs,
+        unknowns=[u.name for u in model.unknowns if u.kind == "param"],
+        columns=mapping or None,
+        dt=dt,
+        hold=spec.hold if spec is not None else "auto",
         gap=spec.gap if spec is not None else 1.5,
     )
 
@@ -80,9 +88,13 @@ def load_data(model: Scenario, data=None, columns=None) -> list[Recording]:
         raise ValueError("data: no data file given")
     steps = {rec.dt for rec in recordings}
     if len(steps) > 1:
-        raise DataError(recordings[1].source, "t", f"its step {recordings[1].dt:g} s differs from "
-                        f"{recordings[0].source}'s {recordings[0].dt:g} s; give the model a dt "
-                        "(or [data] dt) to put them on one grid")
+        raise DataError(
+            recordings[1].source,
+            "t",
+            f"its step {recordings[1].dt:g} s differs from "
+            f"{recordings[0].source}'s {recordings[0].dt:g} s; give the model a dt "
+            "(or [data] dt) to put them on one grid",
+        )
     return recordings
 
 
@@ -104,8 +116,25 @@ def _step_histories(idx, ks, xs, slopes, thetas, hist, sigs, pi, pf, out, work):
         i = idx[a]
         k = ks[a]
         core.history_push(hist, i, k, xs[a], slopes[a], slopes[a], pi, pf)
-        core.residual_and_jacobian_at(k * dt, k, hist, i, sflat, i * width, pi, pf, tflat, a * U,
-                                      dflat, a * n, pv, delta, jac, work, 0)
+        core.residual_and_jacobian_at(
+            k * dt,
+            k,
+            hist,
+            i,
+            sflat,
+            i * width,
+            pi,
+            pf,
+            tflat,
+            a * U,
+            dflat,
+            a * n,
+            pv,
+            delta,
+            jac,
+            work,
+            0,
+        )
         for l in range(n):
             out[a, l] = delta[l]
 
@@ -118,10 +147,13 @@ class _Histories:
         self.scenario, self.W, self.model = sc, W, model
         self.capacity = signal_capacity(sc, [])
         M = core.ring_size(core.history_length(sc))
-        require_memory(8.0 * 5 * sc.states * (M + W + 1) * num_envs,
-                       f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
-                       f"{num_envs} sub-env{'s' if num_envs != 1 else ''})", model.origin,
-                       history_cause(model))
+        require_memory(
+            8.0 * 5 * sc.states * (M + W + 1) * num_envs,
+            f"the history of {M:.3g} grid points ({sc.h_max:g} s at dt = {sc.dt:g} s, "
+            f"{num_envs} sub-env{'s' if num_envs != 1 else ''})",
+            model.origin,
+            history_cause(model),
+        )
         self.num_envs = num_envs
         self.work = np.zeros(core.work_size(sc) + len(sc.terms) * sc.states + 2 * sc.states + 16)
         self.signals: dict[int, Any] = {}
@@ -129,14 +161,21 @@ class _Histories:
 
     def _pack(self) -> None:
         sc = self.scenario
-        self.pi, self.pf = core.pack_plant(sc, **self.capacity._asdict(),
-                                           history=core.history_length(sc), past_points=self.W)
+        self.pi, self.pf = core.pack_plant(
+            sc, **self.capacity._asdict(), history=core.history_length(sc), past_points=self.W
+        )
         rows = core.history_rows(self.pi)
         old = getattr(self, "hist", None)
-        self.hist = old if old is not None and old.shape[0] == rows else np.zeros(
-            (rows, self.num_envs, 5, sc.states))
-        self.sigs = pack_signals([self.signals.get(i) or _NO_INPUT[sc.inputs]
-                                  for i in range(self.num_envs)], self.capacity, sc.inputs)
+        self.hist = (
+            old
+            if old is not None and old.shape[0] == rows
+            else np.zeros((rows, self.num_envs, 5, sc.states))
+        )
+        self.sigs = pack_signals(
+            [self.signals.get(i) or _NO_INPUT[sc.inputs] for i in range(self.num_envs)],
+            self.capacity,
+            sc.inputs,
+        )
 
     def start(self, i: int, ep: RecordedEpisode) -> None:
         """Sub-env i starts `ep`: its recorded past, its input, its first sample."""
@@ -188,9 +227,13 @@ class _Playback:
         for rec in recordings:
             segments, unused = find_segments(rec, model)
             if not segments:
-                raise DataError(rec.source, "", f"no stretch of complete samples covers the "
-                                f"longest delay the model allows ({model.h_max:g} s) and a step "
-                                "more; nothing can be estimated")
+                raise DataError(
+                    rec.source,
+                    "",
+                    f"no stretch of complete samples covers the "
+                    f"longest delay the model allows ({model.h_max:g} s) and a step "
+                    "more; nothing can be estimated",
+                )
             self.segments.append(segments)
             self.unused.append(unused)
         self._episodes: dict[tuple[int, int], RecordedEpisode] = {}
@@ -217,8 +260,12 @@ class _Playback:
             self._episodes[key] = bind(self.model, rec, self.segments[file][segment])
             measured = {e.xdot is not None for e in self._episodes.values()}
             if len(measured) > 1:
-                raise DataError(rec.source, "xdot0", "some data files carry x' and others do "
-                                "not; the observations of one environment must agree")
+                raise DataError(
+                    rec.source,
+                    "xdot0",
+                    "some data files carry x' and others do "
+                    "not; the observations of one environment must agree",
+                )
         return self._episodes[key]
 
     def start(self, mask: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -265,8 +312,10 @@ class _Playback:
         n, p, U = self.model.states, self.model.inputs, self.U
         dt = self.template.dt
         self._stack = {
-            "x": stacked(lambda ep: ep.x, n), "xdot": stacked(lambda ep: ep.xdot, n),
-            "u": stacked(lambda ep: ep.u, p), "udot": stacked(lambda ep: ep.udot, p),
+            "x": stacked(lambda ep: ep.x, n),
+            "xdot": stacked(lambda ep: ep.xdot, n),
+            "u": stacked(lambda ep: ep.u, p),
+            "udot": stacked(lambda ep: ep.udot, p),
             "slope": stacked(lambda ep: ep.xdot_estimate, n),
             "truth": stacked(lambda ep: ep.truth, U),
             "w": stacked(lambda ep: _forcing(ep.scenario, dt * np.arange(ep.steps + 1)), n),
@@ -298,15 +347,32 @@ class _Playback:
         st = self._stack
         dt = self.template.dt
         for W, hist in self.histories.items():
-            idx = stepping if len(self.histories) == 1 else np.array(
-                [i for i in stepping if self.playing[i].segment.past_points == W], dtype=np.int64)
+            idx = (
+                stepping
+                if len(self.histories) == 1
+                else np.array(
+                    [i for i in stepping if self.playing[i].segment.past_points == W],
+                    dtype=np.int64,
+                )
+            )
             if idx.size == 0:
                 continue
             e, ks = self._which[idx], self.k[idx]
             actions = np.ascontiguousarray(theta[idx])
             delta = np.empty((idx.size, self.model.states))
-            _step_histories(idx, ks, st["x"][e, ks], st["slope"][e, ks], actions, hist.hist,
-                            hist.sigs, hist.pi, hist.pf, delta, hist.work)
+            _step_histories(
+                idx,
+                ks,
+                st["x"][e, ks],
+                st["slope"][e, ks],
+                actions,
+                hist.hist,
+                hist.sigs,
+                hist.pi,
+                hist.pf,
+                delta,
+                hist.work,
+            )
             self._observe(rows, idx)
             rows[idx, lay.residual] = delta
             if st["has_truth"][e].all():
@@ -326,9 +392,16 @@ class _Playback:
         recorded past, the data's time offset and the suggested differentiator window."""
         ep = self.playing[i]
         return model_for(
-            ep.scenario, ep.signal, guess, obs, past=ep.past,
-            derivative_window=ep.derivative_window, residual_filter=ep.residual_filter,
-            t_offset=ep.t_offset, data=ep.recording.source, segment=ep.segment.index,
+            ep.scenario,
+            ep.signal,
+            guess,
+            obs,
+            past=ep.past,
+            derivative_window=ep.derivative_window,
+            residual_filter=ep.residual_filter,
+            t_offset=ep.t_offset,
+            data=ep.recording.source,
+            segment=ep.segment.index,
             segments=len(self.segments[int(self.files[i])]),
         )
 
@@ -397,8 +470,14 @@ class RecordedEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, scenario=None, data=None, *, columns: Mapping[str, str] | None = None,
-                 render_mode: str | None = None):
+    def __init__(
+        self,
+        scenario=None,
+        data=None,
+        *,
+        columns: Mapping[str, str] | None = None,
+        render_mode: str | None = None,
+    ):
         if render_mode is not None:
             raise ValueError("RecordedEnv does not render; render_mode must be None")
         self.render_mode = None
@@ -477,9 +556,20 @@ class RecordedVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, scenario=None, data=None, *,
-                 columns: Mapping[str, str] | None = None, render_mode: str | None = None):
-        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario=None,
+        data=None,
+        *,
+        columns: Mapping[str, str] | None = None,
+        render_mode: str | None = None,
+    ):
+        if (
+            not isinstance(num_envs, (int, np.integer))
+            or isinstance(num_envs, bool)
+            or num_envs < 1
+        ):
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         if render_mode is not None:
             raise ValueError("RecordedVectorEnv does not render; render_mode must be None")
@@ -546,8 +636,13 @@ class RecordedVectorEnv(VectorEnv):
         actions = as_action(actions, (self.num_envs, self.model.action_size), self.unknowns)
         to_reset = self._needs_reset.copy()
         stepping = ~to_reset
-        _check_action(self.model, actions[stepping], "sub-env ", np.flatnonzero(stepping),
-                      space=self.single_action_space)
+        _check_action(
+            self.model,
+            actions[stepping],
+            "sub-env ",
+            np.flatnonzero(stepping),
+            space=self.single_action_space,
+        )
         play = self._play
         lay = play.layout
         rows = play.step(actions, stepping)
@@ -575,8 +670,10 @@ def _forcing(sc: Scenario, t: np.ndarray) -> np.ndarray | None:
     """W(t) of the known forcing (Remark 1) at times t (K,), shape (K, n); None without one."""
     if sc.forcing is None:
         return None
-    return np.asarray(sc.forcing.amplitude)[None, :] * np.sin(
-        sc.forcing.omega * t + sc.forcing.phase)[:, None]
+    return (
+        np.asarray(sc.forcing.amplitude)[None, :]
+        * np.sin(sc.forcing.omega * t + sc.forcing.phase)[:, None]
+    )
 
 
 def _parse_options(options, model: Scenario, num_envs: int) -> dict:
@@ -588,17 +685,23 @@ def _parse_options(options, model: Scenario, num_envs: int) -> dict:
     opts.setdefault("reset_mask", None)
     if segment is not None:
         values = np.atleast_1d(np.asarray(segment))
-        if values.dtype.kind not in "iu" or values.ndim != 1 or values.size not in (1, num_envs) \
-                or (values < 0).any():
-            raise ValueError(f"options['segment'] must be an int >= 0 or a list of {num_envs}, "
-                             f"got {segment!r}")
+        if (
+            values.dtype.kind not in "iu"
+            or values.ndim != 1
+            or values.size not in (1, num_envs)
+            or (values < 0).any()
+        ):
+            raise ValueError(
+                f"options['segment'] must be an int >= 0 or a list of {num_envs}, got {segment!r}"
+            )
         segment = np.broadcast_to(values, (num_envs,)).astype(np.int64)
     opts["segment"] = segment
     return opts
 
 
-def _check_action(model: Scenario, actions: np.ndarray, label: str,
-                  index: Sequence[int] | None = None, space=None) -> None:
+def _check_action(
+    model: Scenario, actions: np.ndarray, label: str, index: Sequence[int] | None = None, space=None
+) -> None:
     """Refuse a non-finite or out-of-bounds action (nothing is clipped); `space` the action
     space (made from the model when not given)."""
     if actions.size == 0:
@@ -611,9 +714,13 @@ def _check_action(model: Scenario, actions: np.ndarray, label: str,
         value = float(actions[row, col])
         where = f"{label}{index[row] if index is not None else row}: " if label else ""
         if not np.isfinite(value):
-            raise ValueError(f"{where}action[{col}] ({name}) is {value}: an estimate must be finite")
-        raise ValueError(f"{where}action[{col}] ({name}) = {value} is outside its bounds "
-                         f"[{space.low[col]}, {space.high[col]}]; the environment clips nothing")
+            raise ValueError(
+                f"{where}action[{col}] ({name}) is {value}: an estimate must be finite"
+            )
+        raise ValueError(
+            f"{where}action[{col}] ({name}) = {value} is outside its bounds "
+            f"[{space.low[col]}, {space.high[col]}]; the environment clips nothing"
+        )
 
 
 def _log_metadata(model: Scenario, play: _Playback) -> dict[str, Any]:

@@ -220,7 +220,9 @@ def resample(
     time = table.time
     complete = np.isfinite(values).all(axis=1)
     if len(time) < 2:
-        reason = f"too few complete samples (the file has {len(time)} data row; at least 2 are needed)"
+        reason = (
+            f"too few complete samples (the file has {len(time)} data row; at least 2 are needed)"
+        )
         raise DataError(source, "", reason)
     step, index = _grid_step(time, dt)
     on_grid = index is not None
@@ -239,10 +241,14 @@ def resample(
     else:
         size = int(math.floor(time[-1] / step + SAME_TIME_TOLERANCE)) + 1
         grid_time = np.arange(size) * step
-        grid, missing = _interpolate(time[complete], values[complete], grid_time, step, gap, held_columns)
+        grid, missing = _interpolate(
+            time[complete], values[complete], grid_time, step, gap, held_columns
+        )
         for name, column in _truth_columns(table, unknowns).items():
             finite = np.isfinite(column)
-            truth[name] = _interpolate(time[finite], column[finite, None], grid_time, step, gap, None)[0][:, 0]
+            truth[name] = _interpolate(
+                time[finite], column[finite, None], grid_time, step, gap, None
+            )[0][:, 0]
     complete_points = int(size - missing.sum())
     if complete_points < 2:
         reason = f"too few complete samples ({complete_points} complete grid points of {size}; at least 2 are needed)"
@@ -274,7 +280,9 @@ def resample(
 
 def _check_options(source: str, dt: float | None, hold: str | bool, gap: float) -> None:
     if dt is not None and (not _is_number(dt) or not math.isfinite(dt) or dt <= 0):
-        raise DataError(source, "dt", f"the grid step must be a finite number of seconds above 0, got {dt!r}")
+        raise DataError(
+            source, "dt", f"the grid step must be a finite number of seconds above 0, got {dt!r}"
+        )
     if not _is_number(gap) or not gap > 1:
         raise DataError(source, "gap", f"must be a number of steps above 1, got {gap!r}")
     if not (isinstance(hold, (bool, np.bool_)) or (isinstance(hold, str) and hold == "auto")):
@@ -282,7 +290,9 @@ def _check_options(source: str, dt: float | None, hold: str | bool, gap: float) 
 
 
 def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
 
 
 def _check_sizes(states: int, inputs: int) -> tuple[int, int]:
@@ -308,7 +318,9 @@ def _grid_step(time: np.ndarray, dt: float | None) -> tuple[float, np.ndarray | 
         candidates = list(dict.fromkeys([float(f"{spanned:.12g}"), spanned, median]))
     for step in candidates:
         index = np.rint(time / step)
-        if np.all(np.abs(time - index * step) <= ON_GRID_TOLERANCE * step) and np.all(np.diff(index) > 0):
+        if np.all(np.abs(time - index * step) <= ON_GRID_TOLERANCE * step) and np.all(
+            np.diff(index) > 0
+        ):
             return step, index
     return candidates[-1], None
 
@@ -322,11 +334,19 @@ def _block(table: RawTable, prefix: str, width: int, *, needed: bool) -> np.ndar
     if absent:
         reason = f"missing (the model needs it; columns in the file: {', '.join(table.available)})"
         raise DataError(table.source, f"column {absent[0]}", reason)
-    return np.column_stack([table.columns[role] for role in roles]) if roles else np.zeros((len(table.time), 0))
+    return (
+        np.column_stack([table.columns[role] for role in roles])
+        if roles
+        else np.zeros((len(table.time), 0))
+    )
 
 
 def _truth_columns(table: RawTable, unknowns: Sequence[str]) -> dict[str, np.ndarray]:
-    return {name: table.columns[f"truth_{name}"] for name in unknowns if f"truth_{name}" in table.columns}
+    return {
+        name: table.columns[f"truth_{name}"]
+        for name in unknowns
+        if f"truth_{name}" in table.columns
+    }
 
 
 def _held_channels(inputs: np.ndarray, hold: str | bool) -> np.ndarray:
@@ -371,12 +391,17 @@ def _interpolate(
     safe_before, safe_after = np.clip(before, 0, count - 1), np.clip(after, 0, count - 1)
     exact = (before >= 0) & (np.abs(sample_time[safe_before] - grid_time) <= tolerance)
     bridged = (
-        ~exact & (before >= 0) & (after < count) & (sample_time[safe_after] - sample_time[safe_before] <= gap * step)
+        ~exact
+        & (before >= 0)
+        & (after < count)
+        & (sample_time[safe_after] - sample_time[safe_before] <= gap * step)
     )
     grid[exact] = values[before[exact]]
     if held is None:
         start, stop = before[bridged], after[bridged]
-        weight = (grid_time[bridged] - sample_time[start]) / (sample_time[stop] - sample_time[start])
+        weight = (grid_time[bridged] - sample_time[start]) / (
+            sample_time[stop] - sample_time[start]
+        )
         grid[bridged] = values[start] + weight[:, None] * (values[stop] - values[start])
         return grid, ~(exact | bridged)
     run_of_sample = np.concatenate([[0], np.cumsum(np.diff(sample_time) > gap * step)])

@@ -53,8 +53,15 @@ def register_envs() -> None:
             vector = "delay_env.registration:make_vector_env"
         else:
             entry, vector = "delay_env.env:DelayIdEnv", "delay_env.vector_env:DelayIdVectorEnv"
-        gym.register(id=env_id, entry_point=entry, vector_entry_point=vector,
-                     kwargs={} if scenario is None else {"scenario": scenario})
+        gym.register(
+            id=env_id,
+            entry_point=entry,
+            vector_entry_point=vector,
+            kwargs={} if scenario is None else {"scenario": scenario},
+        )
     if RECORDED_ENV_ID not in gym.registry:
-        gym.register(id=RECORDED_ENV_ID, entry_point="delay_env.recorded_env:RecordedEnv",
-                     vector_entry_point="delay_env.recorded_env:RecordedVectorEnv")
+        gym.register(
+            id=RECORDED_ENV_ID,
+            entry_point="delay_env.recorded_env:RecordedEnv",
+            vector_entry_point="delay_env.recorded_env:RecordedVectorEnv",
+        )

@@ -68,7 +68,8 @@ def require_memory(nbytes: float, what: str, source: str, where: str) -> None:
         from .scenario import ScenarioError
 
         raise ScenarioError(
-            source, where,
+            source,
+            where,
             f"{what} would need {format_bytes(nbytes)}, more than the memory budget of "
             f"{format_bytes(budget)} ({MEMORY_VARIABLE} sets it)",
         )

@@ -138,7 +138,10 @@ from .scenario_types import (
 )
 
 __all__ = [
-    "ScenarioError", "ScenarioWarning", "list_builtin_scenarios", "load_scenario",
+    "ScenarioError",
+    "ScenarioWarning",
+    "list_builtin_scenarios",
+    "load_scenario",
     "scenario_to_dict",
 ]
 
@@ -302,7 +305,9 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     out: dict[str, Any] = {"name": s.name}
     if s.description:
         out["description"] = s.description
-    out.update({key: getattr(s, key) for key in ("dt", "duration") if math.isfinite(getattr(s, key))})
+    out.update(
+        {key: getattr(s, key) for key in ("dt", "duration") if math.isfinite(getattr(s, key))}
+    )
     out.update(states=s.states, inputs=s.inputs)
     # a hidden parameter (a model's unknown, or a masked scenario's) has no value to write
     params = {p.name: _param_to_toml(p) for p in s.params if p.kind != "unknown"}
@@ -347,8 +352,12 @@ def _load_builtin(name: str) -> Scenario:
 
 
 def _file_kind(mode: int) -> str:
-    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+    for test, kind in (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
         if test(mode):
             return kind
     return "not a file"
@@ -370,16 +379,21 @@ def _load_file(path: str) -> Scenario:
     if not stat.S_ISREG(info.st_mode):
         raise ScenarioError(path, "", f"not a regular file ({_file_kind(info.st_mode)})")
     if info.st_size > MAX_FILE_BYTES:
-        raise ScenarioError(path, "", f"{info.st_size} bytes is more than the "
-                            f"{MAX_FILE_BYTES >> 20} MiB a scenario file may have")
+        raise ScenarioError(
+            path,
+            "",
+            f"{info.st_size} bytes is more than the "
+            f"{MAX_FILE_BYTES >> 20} MiB a scenario file may have",
+        )
     try:
         with open(path, "rb") as stream:
             raw = stream.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(path, "", f"cannot read the file ({exc.strerror or exc})") from None
     if len(raw) > MAX_FILE_BYTES:
-        raise ScenarioError(path, "", f"is more than the {MAX_FILE_BYTES >> 20} MiB a scenario "
-                            "file may have")
+        raise ScenarioError(
+            path, "", f"is more than the {MAX_FILE_BYTES >> 20} MiB a scenario file may have"
+        )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -391,8 +405,12 @@ def _parse_text(text: str, origin: str) -> Scenario:
     too_deep = _deep_nesting(text)
     if too_deep is not None:
         line, key = too_deep
-        raise ScenarioError(origin, key, f"arrays nested more than {MAX_DEPTH} deep "
-                            f"(line {line}); no key of a scenario takes that")
+        raise ScenarioError(
+            origin,
+            key,
+            f"arrays nested more than {MAX_DEPTH} deep "
+            f"(line {line}); no key of a scenario takes that",
+        )
     try:
         data = tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer too long to convert
@@ -675,16 +693,22 @@ class _Parser:
                     p = self.params[d]
                     if p.kind == "unknown":
                         continue
-                    value = p.value if p.kind == "constant" else (
-                        p.mean - abs(p.amplitude) if p.kind == "sine" else min(p.values))
+                    value = (
+                        p.value
+                        if p.kind == "constant"
+                        else (p.mean - abs(p.amplitude) if p.kind == "sine" else min(p.values))
+                    )
                     where = _join("params", d)
                 else:
                     value = d
                 if 0.0 < value < self.dt:
-                    warnings.warn(ScenarioWarning(
-                        f"{self.source}: {where}: the delay {_show(value)} s is shorter than "
-                        f"dt = {_show(self.dt)} s; samples dt apart cannot resolve it"),
-                        stacklevel=4)
+                    warnings.warn(
+                        ScenarioWarning(
+                            f"{self.source}: {where}: the delay {_show(value)} s is shorter than "
+                            f"dt = {_show(self.dt)} s; samples dt apart cannot resolve it"
+                        ),
+                        stacklevel=4,
+                    )
                     return
 
     def name(self, value: Any) -> str:
@@ -742,8 +766,12 @@ class _Parser:
         if not isinstance(value, Mapping):
             return  # reported when the unknowns are parsed
         for name in value:
-            if isinstance(name, str) and IDENTIFIER.fullmatch(name) and name not in self.params \
-                    and name not in self.kernel_names:
+            if (
+                isinstance(name, str)
+                and IDENTIFIER.fullmatch(name)
+                and name not in self.params
+                and name not in self.kernel_names
+            ):
                 self.params[name] = Param(name, kind="unknown", value=math.nan)
                 self.hidden.add(name)
 
@@ -1096,12 +1124,15 @@ class _Parser:
         file = self.string(value["file"], "data.file")
         if not file or "\0" in file:
             self.fail("data.file", f"{_show(file)} is not a file name")
-        if not os.path.isabs(file) and self.source not in ("<dict>",) and not \
-                self.source.startswith(_BUILTIN_PREFIX):
+        if (
+            not os.path.isabs(file)
+            and self.source not in ("<dict>",)
+            and not self.source.startswith(_BUILTIN_PREFIX)
+        ):
             file = os.path.join(os.path.dirname(self.source), file)
         columns = value.get("columns", {})
         if not isinstance(columns, Mapping):
-            self.fail("data.columns", f"expected a table role = \"column\", got {_show(columns)}")
+            self.fail("data.columns", f'expected a table role = "column", got {_show(columns)}')
         pairs = []
         for role, column in columns.items():
             where = _join("data.columns", role)

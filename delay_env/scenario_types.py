@@ -284,7 +284,9 @@ class Scenario:
         (no truth) can only be fitted to data."""
         missing = [key for key in ("dt", "duration") if not math.isfinite(getattr(self, key))]
         hidden = {u.name for u in self.unknowns if u.kind == "param"}
-        missing += [f"params.{p.name}" for p in self.params if p.kind == "unknown" and p.name in hidden]
+        missing += [
+            f"params.{p.name}" for p in self.params if p.kind == "unknown" and p.name in hidden
+        ]
         return missing
 
     @property
@@ -321,7 +323,7 @@ class Scenario:
             h = max(h, -self.initial.past_t[0])
         return h
 
-    def masked(self) -> "Scenario":
+    def masked(self) -> Scenario:
         """This scenario with the unknowns' true values removed: what an estimator may know.
 
         Unknown parameters become ``Param(name, kind="unknown", value=nan)``; an unknown

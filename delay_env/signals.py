@@ -120,12 +120,19 @@ class InputSignal:
             ma, mb = slopes[j] * self.table_dt, slopes[j + 1] * self.table_dt
             t2, t3 = tau * tau, tau * tau * tau
             if derivative:
-                v = ((6 * t2 - 6 * tau) * (xa - xb) / self.table_dt
-                     + (3 * t2 - 4 * tau + 1) * slopes[j] + (3 * t2 - 2 * tau) * slopes[j + 1])
+                v = (
+                    (6 * t2 - 6 * tau) * (xa - xb) / self.table_dt
+                    + (3 * t2 - 4 * tau + 1) * slopes[j]
+                    + (3 * t2 - 2 * tau) * slopes[j + 1]
+                )
                 out[:, m] = np.where(inside, v, 0.0)
             else:
-                v = ((2 * t3 - 3 * t2 + 1) * xa + (t3 - 2 * t2 + tau) * ma
-                     + (-2 * t3 + 3 * t2) * xb + (t3 - t2) * mb)
+                v = (
+                    (2 * t3 - 3 * t2 + 1) * xa
+                    + (t3 - 2 * t2 + tau) * ma
+                    + (-2 * t3 + 3 * t2) * xb
+                    + (t3 - t2) * mb
+                )
                 out[:, m] = np.where(inside, v, np.where(u <= 0.0, values[0], values[-1]))
         return out
 
@@ -194,7 +201,9 @@ class InputSignal:
                 blocks[m, 0] = 2.0 if self.table_hold[m] else 1.0
                 blocks[m, 1] = K
                 blocks[m, 2 : 2 + K] = self.table_value[m]
-                blocks[m, 2 + table : 2 + table + K] = 0.0 if self.table_hold[m] else self.table_slope[m]
+                blocks[m, 2 + table : 2 + table + K] = (
+                    0.0 if self.table_hold[m] else self.table_slope[m]
+                )
                 blocks[m, 2 + 2 * table : 2 + 2 * table + K] = p0[m]
                 blocks[m, 2 + 3 * table : 2 + 3 * table + K] = p1[m]
         return np.concatenate([head, blocks.ravel()])
@@ -207,10 +216,14 @@ class InputSignal:
         v, d = self.table_value, self.table_slope * ts
         hold = self.table_hold[:, None]
         # integrals over [t_k, t_k+1]: the cubic Hermite's, or the held value's
-        i0 = np.where(hold, ts * v[:, :-1],
-                      ts * (0.5 * v[:, :-1] + d[:, :-1] / 12 + 0.5 * v[:, 1:] - d[:, 1:] / 12))
-        i1_hermite = tk[:-1] * i0 + ts * ts * (0.15 * v[:, :-1] + d[:, :-1] / 30
-                                               + 0.35 * v[:, 1:] - d[:, 1:] / 20)
+        i0 = np.where(
+            hold,
+            ts * v[:, :-1],
+            ts * (0.5 * v[:, :-1] + d[:, :-1] / 12 + 0.5 * v[:, 1:] - d[:, 1:] / 12),
+        )
+        i1_hermite = tk[:-1] * i0 + ts * ts * (
+            0.15 * v[:, :-1] + d[:, :-1] / 30 + 0.35 * v[:, 1:] - d[:, 1:] / 20
+        )
         i1 = np.where(hold, 0.5 * v[:, :-1] * (tk[1:] ** 2 - tk[:-1] ** 2), i1_hermite)
         c0 = np.concatenate([np.zeros((self.channels, 1)), np.cumsum(i0, axis=1)], axis=1)
         c1 = np.concatenate([np.zeros((self.channels, 1)), np.cumsum(i1, axis=1)], axis=1)
@@ -227,18 +240,27 @@ class InputSignal:
         if K == 1 or s <= t0:
             return v[:, 0] * (s - t0), 0.5 * v[:, 0] * (s * s - t0 * t0)
         if s >= last:
-            return (c0[:, -1] + v[:, -1] * (s - last),
-                    c1[:, -1] + 0.5 * v[:, -1] * (s * s - last * last))
+            return (
+                c0[:, -1] + v[:, -1] * (s - last),
+                c1[:, -1] + 0.5 * v[:, -1] * (s * s - last * last),
+            )
         j = min(int(np.floor((s - t0) / ts)), K - 2)
         tj = t0 + j * ts
         tau = (s - tj) / ts
         t2, t3, t4, t5 = tau**2, tau**3, tau**4, tau**5
         xa, xb, ma, mb = v[:, j], v[:, j + 1], d[:, j], d[:, j + 1]
-        i0 = ts * ((0.5 * t4 - t3 + tau) * xa + (0.25 * t4 - 2 * t3 / 3 + 0.5 * t2) * ma
-                   + (-0.5 * t4 + t3) * xb + (0.25 * t4 - t3 / 3) * mb)
-        i1 = tj * i0 + ts * ts * ((0.4 * t5 - 0.75 * t4 + 0.5 * t2) * xa
-                                  + (0.2 * t5 - 0.5 * t4 + t3 / 3) * ma
-                                  + (-0.4 * t5 + 0.75 * t4) * xb + (0.2 * t5 - 0.25 * t4) * mb)
+        i0 = ts * (
+            (0.5 * t4 - t3 + tau) * xa
+            + (0.25 * t4 - 2 * t3 / 3 + 0.5 * t2) * ma
+            + (-0.5 * t4 + t3) * xb
+            + (0.25 * t4 - t3 / 3) * mb
+        )
+        i1 = tj * i0 + ts * ts * (
+            (0.4 * t5 - 0.75 * t4 + 0.5 * t2) * xa
+            + (0.2 * t5 - 0.5 * t4 + t3 / 3) * ma
+            + (-0.4 * t5 + 0.75 * t4) * xb
+            + (0.2 * t5 - 0.25 * t4) * mb
+        )
         hold = self.table_hold
         i0 = np.where(hold, xa * (s - tj), i0)
         i1 = np.where(hold, 0.5 * xa * (s * s - tj * tj), i1)
@@ -253,7 +275,7 @@ class SignalCapacity(NamedTuple):
     table: int = 0
 
 
-def input_capacity(scenario: "Scenario") -> tuple[int, int]:
+def input_capacity(scenario: Scenario) -> tuple[int, int]:
     """(sines, jumps) per channel that any realisation of the scenario's input fits in."""
     spec = scenario.input
     if spec.kind == "multisine":
@@ -268,7 +290,9 @@ def input_capacity(scenario: "Scenario") -> tuple[int, int]:
     return 0, 0
 
 
-def signal_capacity(scenario: "Scenario", signals: Sequence[InputSignal | None] = ()) -> SignalCapacity:
+def signal_capacity(
+    scenario: Scenario, signals: Sequence[InputSignal | None] = ()
+) -> SignalCapacity:
     """The capacity that the scenario's input and each of `signals` fit in."""
     sines, jumps = input_capacity(scenario)
     table = 0
@@ -281,7 +305,9 @@ def signal_capacity(scenario: "Scenario", signals: Sequence[InputSignal | None] 
     return SignalCapacity(sines, jumps, table)
 
 
-def pack_signals(signals: Sequence[InputSignal], capacity: SignalCapacity, inputs: int) -> np.ndarray:
+def pack_signals(
+    signals: Sequence[InputSignal], capacity: SignalCapacity, inputs: int
+) -> np.ndarray:
     """The packed input rows of `signals` for the core, shape (N, max(width, 1))."""
     from .core import signal_width
 
@@ -333,10 +359,18 @@ def sampled_input(
     slopes = np.where(hold[None, :], 0.0, np.asarray(slopes, dtype=np.float64))
     empty = np.zeros((p, 0))
     return InputSignal(
-        np.zeros(p), empty, empty, empty, empty, empty,
+        np.zeros(p),
+        empty,
+        empty,
+        empty,
+        empty,
+        empty,
         None if past is None else np.asarray(past, dtype=np.float64).reshape(p),
-        table_t0=float(t0), table_dt=float(dt), table_value=values.T.copy(),
-        table_slope=slopes.T.copy(), table_hold=hold,
+        table_t0=float(t0),
+        table_dt=float(dt),
+        table_value=values.T.copy(),
+        table_slope=slopes.T.copy(),
+        table_hold=hold,
     )
 
 

@@ -72,8 +72,9 @@ class DelayIdVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.method = method
         self.render_mode = None
-        self._plant = Plant(sc, self.num_envs, method=method, divergence_bound=divergence_bound,
-                            parallel=parallel)
+        self._plant = Plant(
+            sc, self.num_envs, method=method, divergence_bound=divergence_bound, parallel=parallel
+        )
         self._lay = lay = self._plant.layout
         self.single_observation_space = observation_space_for(sc)
         self.single_action_space = action_space_for(sc)
@@ -109,7 +110,9 @@ class DelayIdVectorEnv(VectorEnv):
 
     def _reset_rows(self, mask: np.ndarray, rows: np.ndarray, infos: dict) -> None:
         """Reset the sub-envs of mask into rows; their models go into infos."""
-        guesses = {i: draw_guesses(self.scenario, self._rngs[i], self._guess) for i in np.flatnonzero(mask)}
+        guesses = {
+            i: draw_guesses(self.scenario, self._rngs[i], self._guess) for i in np.flatnonzero(mask)
+        }
         new = self._plant.reset(self._rngs, mask)
         rows[mask] = new[mask]
         models = np.full(self.num_envs, None, dtype=object)
@@ -135,8 +138,11 @@ class DelayIdVectorEnv(VectorEnv):
         return self._observation(rows), infos
 
     def step(self, actions):
-        if type(actions) is not np.ndarray or actions.dtype != np.float64 or \
-                actions.shape != self._action_shape:
+        if (
+            type(actions) is not np.ndarray
+            or actions.dtype != np.float64
+            or actions.shape != self._action_shape
+        ):
             actions = as_action(actions, self._action_shape, self.unknowns)
         if not self._started:  # as gymnasium's own vector envs
             raise RuntimeError("step() called before reset(): call reset() first")

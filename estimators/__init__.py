@@ -13,10 +13,10 @@ the baselines the paper cites. ``make(name, **params)`` builds one; ``available(
     >>> estimate = est(obs)
 """
 
-from .base import Estimator, NotApplicable, ObservationError, available, make, register
-from .sliding_mode import AlgorithmA, AlgorithmB, AlgorithmC, DistributedDelay, SlidingModeEstimator
 from . import baselines  # noqa: E402, F401  (registers the literature's estimators)
+from .base import Estimator, NotApplicable, ObservationError, available, make, register
 from .fit import FitResult, fit, fit_batch
+from .sliding_mode import AlgorithmA, AlgorithmB, AlgorithmC, DistributedDelay, SlidingModeEstimator
 
 __all__ = [
     "Estimator",

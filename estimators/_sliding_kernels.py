@@ -291,9 +291,39 @@ def centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, 
 
 @_jit
 def sliding_mode_update(
-    x_obs, xd_obs, hist, kstep, sigs, pi, pf, theta, theta_rows, gain, auto, gscale, decay,
-    law, disc, eps, low, high, row_cols, x0, dt, work, delta_out, samples, spacing,
-    alpha, ebar, gbar, q, coef_d, coef_s, edge_d, edge_s,
+    x_obs,
+    xd_obs,
+    hist,
+    kstep,
+    sigs,
+    pi,
+    pf,
+    theta,
+    theta_rows,
+    gain,
+    auto,
+    gscale,
+    decay,
+    law,
+    disc,
+    eps,
+    low,
+    high,
+    row_cols,
+    x0,
+    dt,
+    work,
+    delta_out,
+    samples,
+    spacing,
+    alpha,
+    ebar,
+    gbar,
+    q,
+    coef_d,
+    coef_s,
+    edge_d,
+    edge_s,
 ):
     """One observation for every sub-env: push it into the history, then update theta.
 
@@ -378,8 +408,25 @@ def sliding_mode_update(
             for j in range(n):
                 for c in range(U):
                     th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
-                residual_and_jacobian_at(kb * dt, kb, hist, i, sflat, so, pi, pf, th, 0, wflat,
-                                         xo + n, pv, delta, jac, wflat, wo)
+                residual_and_jacobian_at(
+                    kb * dt,
+                    kb,
+                    hist,
+                    i,
+                    sflat,
+                    so,
+                    pi,
+                    pf,
+                    th,
+                    0,
+                    wflat,
+                    xo + n,
+                    pv,
+                    delta,
+                    jac,
+                    wflat,
+                    wo,
+                )
                 delta_out[i, j] = delta[j]
                 for a in range(n):
                     rows[a] = a == j
@@ -444,13 +491,46 @@ def sliding_mode_update(
             tm = km * dt
             bm = km % M
             if law == LAW_C:
-                integral_residual(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U, x0[i], pv,
-                                  delta, jac, wflat, wo)
+                integral_residual(
+                    tm,
+                    km,
+                    hist,
+                    i,
+                    sflat,
+                    so,
+                    pi,
+                    pf,
+                    tflat,
+                    i * U,
+                    x0[i],
+                    pv,
+                    delta,
+                    jac,
+                    wflat,
+                    wo,
+                )
             else:
                 for l in range(n):
                     wflat[xo + n + l] = hist[bm, i, 2, l]  # the observed x' at t_km
-                residual_and_jacobian_at(tm, km, hist, i, sflat, so, pi, pf, tflat, i * U,
-                                         wflat, xo + n, pv, delta, jac, wflat, wo)
+                residual_and_jacobian_at(
+                    tm,
+                    km,
+                    hist,
+                    i,
+                    sflat,
+                    so,
+                    pi,
+                    pf,
+                    tflat,
+                    i * U,
+                    wflat,
+                    xo + n,
+                    pv,
+                    delta,
+                    jac,
+                    wflat,
+                    wo,
+                )
             for a in range(n):
                 delta_s[m * n + a] = delta[a]
                 for c in range(U):
@@ -524,8 +604,7 @@ def integral_residuals_along(ks, hist, sig, pi, pf, theta, x0, out, out_jac, wor
     jac = np.empty((n, max(U, 1)))
     for a in range(ks.shape[0]):
         k = ks[a]
-        integral_residual(k * dt, k, hist, 0, sig, 0, pi, pf, theta, 0, x0, pv, delta, jac,
-                          work, 0)
+        integral_residual(k * dt, k, hist, 0, sig, 0, pi, pf, theta, 0, x0, pv, delta, jac, work, 0)
         for j in range(n):
             out[a, j] = delta[j]
             for c in range(U):

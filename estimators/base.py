@@ -23,16 +23,22 @@ import inspect
 import math
 import types
 import typing
-from typing import Any, ClassVar, Iterable
+from collections.abc import Iterable
+from typing import Any, ClassVar
 
 import numpy as np
 
 __all__ = [
-    "Estimator", "NotApplicable", "ObservationError", "available", "check_params", "make",
+    "Estimator",
+    "NotApplicable",
+    "ObservationError",
+    "available",
+    "check_params",
+    "make",
     "register",
 ]
 
-_REGISTRY: dict[str, type["Estimator"]] = {}
+_REGISTRY: dict[str, type[Estimator]] = {}
 
 
 class NotApplicable(ValueError):
@@ -43,7 +49,7 @@ class ObservationError(ValueError):
     """An observation is malformed: a NaN, a missing key or a wrong shape."""
 
 
-def register(cls: type["Estimator"]) -> type["Estimator"]:
+def register(cls: type[Estimator]) -> type[Estimator]:
     """Class decorator: make `cls` available under ``cls.name``."""
     if not getattr(cls, "name", None):
         raise TypeError(f"{cls.__name__} needs a class attribute `name`")
@@ -56,7 +62,7 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def estimator_class(name: str) -> type["Estimator"]:
+def estimator_class(name: str) -> type[Estimator]:
     try:
         return _REGISTRY[name]
     except KeyError:
@@ -65,7 +71,7 @@ def estimator_class(name: str) -> type["Estimator"]:
         ) from None
 
 
-def make(name: str, **params: Any) -> "Estimator":
+def make(name: str, **params: Any) -> Estimator:
     """Build a registered estimator by name with the given parameters.
 
     Raises
@@ -80,7 +86,8 @@ def make(name: str, **params: Any) -> "Estimator":
 
 def _is_real(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_))
+        value, (bool, np.bool_)
+    )
 
 
 def _matches(value: Any, hint: Any) -> bool:
@@ -101,8 +108,11 @@ def _matches(value: Any, hint: Any) -> bool:
         return isinstance(value, str)
     if origin in (collections.abc.Sequence, list, tuple):
         (item,) = typing.get_args(hint) or (Any,)
-        return isinstance(value, (list, tuple, np.ndarray)) and not isinstance(value, str) and all(
-            _matches(v, item) for v in value)
+        return (
+            isinstance(value, (list, tuple, np.ndarray))
+            and not isinstance(value, str)
+            and all(_matches(v, item) for v in value)
+        )
     return True  # anything else is the estimator's own check
 
 
@@ -115,16 +125,21 @@ def _describe(hint: Any) -> str:
         (item,) = typing.get_args(hint) or (Any,)
         inner = _describe(item)
         if inner.startswith("a list of "):
-            return "a list of lists of " + inner[len("a list of "):]
+            return "a list of lists of " + inner[len("a list of ") :]
         for article in ("a ", "an "):
             if inner.startswith(article):
-                return "a list of " + inner[len(article):] + "s"
+                return "a list of " + inner[len(article) :] + "s"
         return "a list of " + inner
-    return {float: "a finite number", int: "an integer", bool: "true or false",
-            str: "a string", type(None): "none"}.get(hint, str(hint))
+    return {
+        float: "a finite number",
+        int: "an integer",
+        bool: "true or false",
+        str: "a string",
+        type(None): "none",
+    }.get(hint, str(hint))
 
 
-def check_params(cls: type["Estimator"], params: dict[str, Any]) -> None:
+def check_params(cls: type[Estimator], params: dict[str, Any]) -> None:
     """Refuse a parameter the estimator does not have, or a value of the wrong kind for its
     ``__init__`` annotation (a string where a number is expected, true for a number, ...);
     ranges are the estimator's own check at reset.
@@ -164,7 +179,7 @@ class Estimator:
         """The constructor arguments of this estimator, by name."""
         return {name: getattr(self, name) for name in self._param_names()}
 
-    def clone(self, **overrides: Any) -> "Estimator":
+    def clone(self, **overrides: Any) -> Estimator:
         """A fresh estimator with the same parameters (and `overrides`), no episode state."""
         params = copy.deepcopy(self.get_params())
         params.update(overrides)

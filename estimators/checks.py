@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import pickle
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Callable, Iterator
 
 import numpy as np
 
@@ -46,7 +46,9 @@ class CheckCase:
 
 def _check_scenarios() -> list[Scenario]:
     kernel = {
-        "name": "check_kernel", "dt": 0.01, "duration": 1.0,
+        "name": "check_kernel",
+        "dt": 0.01,
+        "duration": 1.0,
         "params": {"a": -1.0},
         "terms": [{"delay": 0.0, "A": [["a"]]}],
         "kernels": [{"name": "w", "from": 0.0, "to": 0.5, "weight": "uniform", "A": [[0.8]]}],
@@ -54,16 +56,23 @@ def _check_scenarios() -> list[Scenario]:
         "unknown": {"w": {"grid": 3, "min": 0.0, "max": 2.0, "guess": 0.5}},
     }
     joint = {
-        "name": "check_joint", "dt": 0.01, "duration": 1.0,
+        "name": "check_joint",
+        "dt": 0.01,
+        "duration": 1.0,
         "params": {"a": -1.0, "b": 2.0, "h": 0.3},
         "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
         "input": {"kind": "smooth_random", "amplitude": 1.0},
         "initial": {"past": [0.0], "x0": [0.5]},
-        "unknown": {"a": {"min": -3.0, "max": 0.0}, "b": {"min": 0.0, "max": 4.0},
-                    "h": {"min": 0.0, "max": 0.6}},
+        "unknown": {
+            "a": {"min": -3.0, "max": 0.0},
+            "b": {"min": 0.0, "max": 4.0},
+            "h": {"min": 0.0, "max": 0.6},
+        },
     }
     input_delay = {
-        "name": "check_input_delay", "dt": 0.01, "duration": 1.0,
+        "name": "check_input_delay",
+        "dt": 0.01,
+        "duration": 1.0,
         "params": {"a": -1.0, "b": 2.0, "h": 0.3},
         "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
         "input": {"kind": "smooth_random", "amplitude": 1.0},
@@ -71,8 +80,13 @@ def _check_scenarios() -> list[Scenario]:
         "unknown": {"h": {"min": 0.0, "max": 0.6}},
     }
     short = lambda name: dataclasses.replace(load_scenario(name), duration=1.0)  # noqa: E731
-    return [short("example1"), short("example2"), load_scenario(joint), load_scenario(input_delay),
-            load_scenario(kernel)]
+    return [
+        short("example1"),
+        short("example2"),
+        load_scenario(joint),
+        load_scenario(input_delay),
+        load_scenario(kernel),
+    ]
 
 
 def check_cases(seed: int = 3) -> list[CheckCase]:
@@ -140,8 +154,13 @@ def check_batch_equals_singles(est: Estimator, case: CheckCase) -> None:
     batch = _run_batch(est.clone(), case)
     for i in range(BATCH):
         single = _run_single(est.clone(), case, i)
-        np.testing.assert_allclose(batch[:, i], single, rtol=0, atol=1e-12,
-                                   err_msg=f"sub-env {i} of a batch differs from a single run")
+        np.testing.assert_allclose(
+            batch[:, i],
+            single,
+            rtol=0,
+            atol=1e-12,
+            err_msg=f"sub-env {i} of a batch differs from a single run",
+        )
 
 
 def check_clone_and_repr(est: Estimator, case: CheckCase) -> None:

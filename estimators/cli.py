@@ -19,8 +19,9 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -55,11 +56,13 @@ def check_estimator_params(name: str | None, params: dict[str, Any]) -> None:
     if name is None:
         return
     import estimators
+
     from .base import check_params, estimator_class
 
     if name not in estimators.available():
-        raise UsageError(f"--estimator {name}: unknown estimator; available: "
-                         f"{', '.join(estimators.available())}")
+        raise UsageError(
+            f"--estimator {name}: unknown estimator; available: {', '.join(estimators.available())}"
+        )
     try:
         check_params(estimator_class(name), params)
     except ValueError as exc:
@@ -71,7 +74,11 @@ def check_estimator_params(name: str | None, params: dict[str, Any]) -> None:
 def check_guesses(guess: dict[str, Any]) -> None:
     """``--guess`` values are finite numbers (the bounds are the environment's check)."""
     for name, value in guess.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+        ):
             raise UsageError(f"--guess {name}={value!r}: a guess is a finite number")
 
 
@@ -156,8 +163,9 @@ def run_one(
     from .runner import run_batch
 
     sc = resolve_scenario(scenario)
-    batch = run_batch(sc, estimator, [seed], params=params, guess=guess or None,
-                      method=method, log_dir=log_dir)
+    batch = run_batch(
+        sc, estimator, [seed], params=params, guess=guess or None, method=method, log_dir=log_dir
+    )
     truth = batch.truths[-1, 0]
     estimate = batch.estimates[-1, 0]
     t_conv = batch.t_converged()[0]
@@ -182,12 +190,16 @@ def run_one(
 def _print_summary(result: dict[str, Any]) -> None:
     print(f"scenario {result['scenario']}  estimator {result['estimator']}  seed {result['seed']}")
     print(f"{'unknown':>10} {'truth':>12} {'estimate':>14} {'|error|':>10}")
-    for name, tr, est, err in zip(result["unknowns"], result["truth"], result["estimate"],
-                                  result["abs_error"]):
+    for name, tr, est, err in zip(
+        result["unknowns"], result["truth"], result["estimate"], result["abs_error"]
+    ):
         print(f"{name:>10} {tr:12.6g} {est:14.8g} {err:10.2e}")
     tc = result["t_converged"]
-    print(f"converged (within 1% to the end) at t = {tc:.3f} s" if tc is not None
-          else "did not converge within the episode")
+    print(
+        f"converged (within 1% to the end) at t = {tc:.3f} s"
+        if tc is not None
+        else "did not converge within the episode"
+    )
     if result.get("diverged"):
         print("the plant diverged: the episode ended early")
 
@@ -206,8 +218,18 @@ def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None
     from .fit import fit
 
     log_dir = args.log_dir if args.log_dir is not None else "runs"
-    result = fit(data, model, estimator, seed=args.seed, guess=guess or None, params=params,
-                 columns=columns or None, log_dir=log_dir, plot=True, progress=not args.json)
+    result = fit(
+        data,
+        model,
+        estimator,
+        seed=args.seed,
+        guess=guess or None,
+        params=params,
+        columns=columns or None,
+        log_dir=log_dir,
+        plot=True,
+        progress=not args.json,
+    )
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
@@ -235,8 +257,15 @@ def cmd_fit(args) -> int:
     model = resolve_scenario(args.model)
     if args.data is None and model.data is None:
         raise UsageError("DATA: give a data file (or a model whose [data] table names one)")
-    return _fit_and_report(args.data, model, args, estimator=args.estimator, params=params,
-                           guess=guess, columns=columns)
+    return _fit_and_report(
+        args.data,
+        model,
+        args,
+        estimator=args.estimator,
+        params=params,
+        guess=guess,
+        columns=columns,
+    )
 
 
 def cmd_run(args) -> int:
@@ -245,12 +274,18 @@ def cmd_run(args) -> int:
     params, guess = _estimator_options(args)
     sc = resolve_scenario(args.scenario)
     if sc.data is not None:  # a model with its data: fit it
-        return _fit_and_report(None, sc, args, estimator=args.estimator, params=params,
-                               guess=guess)
+        return _fit_and_report(None, sc, args, estimator=args.estimator, params=params, guess=guess)
     if not args.json:
         _warn_if_not_identifiable(sc, args.seed)
-    result = run_one(sc, args.estimator, params=params, guess=guess, seed=args.seed,
-                     log_dir=args.log_dir, method=args.method)
+    result = run_one(
+        sc,
+        args.estimator,
+        params=params,
+        guess=guess,
+        seed=args.seed,
+        log_dir=args.log_dir,
+        method=args.method,
+    )
     if args.json:
         print(json.dumps(result))
     else:
@@ -264,8 +299,9 @@ def cmd_demo(args) -> int:
     log_dir = Path(args.log_dir)
     print("Example 1 of Drakunov et al. (2006): x'(t) = -0.5 x(t) + x(t - h), h = 1, guess 0.8")
     print("Algorithm A (eq. 36), implicit sliding-mode discretisation, default gains\n")
-    result = run_one("example1", "algorithm_a", params={}, guess={}, seed=args.seed,
-                     log_dir=log_dir)
+    result = run_one(
+        "example1", "algorithm_a", params={}, guess={}, seed=args.seed, log_dir=log_dir
+    )
     _print_summary(result)
     rrd = [f for f in result["files"] if f.endswith(".rrd")]
     mcap = [f for f in result["files"] if f.endswith(".mcap")]
@@ -342,12 +378,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run one estimator on one scenario")
     _add_common_scenario(p)
-    p.add_argument("--estimator", default="algorithm_a",
-                   help=f"one of: {', '.join(estimators.available())}")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="an estimator parameter (repeatable), e.g. --set gain=0.3")
-    p.add_argument("--guess", action="append", metavar="NAME=VALUE",
-                   help="override an unknown's initial guess (repeatable)")
+    p.add_argument(
+        "--estimator", default="algorithm_a", help=f"one of: {', '.join(estimators.available())}"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="an estimator parameter (repeatable), e.g. --set gain=0.3",
+    )
+    p.add_argument(
+        "--guess",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override an unknown's initial guess (repeatable)",
+    )
     p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--log-dir", default=None, help="write .rrd and .mcap logs there")
     p.add_argument("--method", choices=("rk4", "euler"), default="rk4")
@@ -355,26 +400,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
-        "fit", help="fit a model to recorded data (CSV, Parquet, npz, .mcap, .rrd)",
+        "fit",
+        help="fit a model to recorded data (CSV, Parquet, npz, .mcap, .rrd)",
         description="Run an on-line estimator over a data file's samples: the estimate of "
         "the model's unknowns with standard errors, the settling time, the data's "
-        "identifiability at the estimate, the logs and a plot.")
-    p.add_argument("data", nargs="?", default=None,
-                   help="the data file (default: the model's [data] file)")
-    p.add_argument("--model", required=True, metavar="MODEL",
-                   help="a model file (a scenario of the plant's structure) or a built-in name")
-    p.add_argument("--estimator", default=None,
-                   help="default: algorithm_c without x' or with a held input, else algorithm_a")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="an estimator parameter (repeatable)")
-    p.add_argument("--guess", action="append", metavar="NAME=VALUE",
-                   help="override an unknown's initial guess (repeatable)")
-    p.add_argument("--columns", default=None, metavar="ROLE=NAME,...",
-                   help="the file's names of the columns, e.g. t=TimeStamp,x0=temperature,u0=heater")
-    p.add_argument("--seed", type=seed_value, default=0,
-                   help="draws the guesses the model leaves open")
-    p.add_argument("--log-dir", default=None,
-                   help="where the .rrd and .mcap logs and the plot go (./runs)")
+        "identifiability at the estimate, the logs and a plot.",
+    )
+    p.add_argument(
+        "data", nargs="?", default=None, help="the data file (default: the model's [data] file)"
+    )
+    p.add_argument(
+        "--model",
+        required=True,
+        metavar="MODEL",
+        help="a model file (a scenario of the plant's structure) or a built-in name",
+    )
+    p.add_argument(
+        "--estimator",
+        default=None,
+        help="default: algorithm_c without x' or with a held input, else algorithm_a",
+    )
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="an estimator parameter (repeatable)"
+    )
+    p.add_argument(
+        "--guess",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override an unknown's initial guess (repeatable)",
+    )
+    p.add_argument(
+        "--columns",
+        default=None,
+        metavar="ROLE=NAME,...",
+        help="the file's names of the columns, e.g. t=TimeStamp,x0=temperature,u0=heater",
+    )
+    p.add_argument(
+        "--seed", type=seed_value, default=0, help="draws the guesses the model leaves open"
+    )
+    p.add_argument(
+        "--log-dir", default=None, help="where the .rrd and .mcap logs and the plot go (./runs)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_fit)
 
@@ -452,8 +518,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"delay-id {args.command}: {exc}", file=sys.stderr)
         return 2
     except MemoryError:
-        print(f"delay-id {args.command}: out of memory (a smaller scenario, fewer seeds, or a "
-              "larger memory budget: DELAY_ID_MEMORY_BUDGET)", file=sys.stderr)
+        print(
+            f"delay-id {args.command}: out of memory (a smaller scenario, fewer seeds, or a "
+            "larger memory budget: DELAY_ID_MEMORY_BUDGET)",
+            file=sys.stderr,
+        )
         return 2
     except (ValueError, TypeError, OSError) as exc:
         # bad parameters, unwritable directories, missing files: one line, exit 2

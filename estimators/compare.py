@@ -37,22 +37,43 @@ import os
 import re
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from . import baselines as _baselines  # noqa: F401  (registers the baselines)
 from .base import Estimator, NotApplicable, estimator_class
 
-__all__ = ["compare", "Cell", "run_cell", "add_compare_parser", "UsageError", "COLUMNS",
-           "summary_table"]
+__all__ = [
+    "compare",
+    "Cell",
+    "run_cell",
+    "add_compare_parser",
+    "UsageError",
+    "COLUMNS",
+    "summary_table",
+]
 
 #: first components of a key that make it a scenario override
-SCENARIO_KEYS = frozenset({
-    "dt", "duration", "states", "inputs", "description", "params", "terms", "kernels", "forcing",
-    "input", "initial", "measurement", "unknown",
-})
+SCENARIO_KEYS = frozenset(
+    {
+        "dt",
+        "duration",
+        "states",
+        "inputs",
+        "description",
+        "params",
+        "terms",
+        "kernels",
+        "forcing",
+        "input",
+        "initial",
+        "measurement",
+        "unknown",
+    }
+)
 
 #: the integrators of the env
 METHODS = ("rk4", "euler")
@@ -60,9 +81,25 @@ METHODS = ("rk4", "euler")
 #: columns every row has (per-unknown columns ``final_error_<u>``, ``abs_error_<u>``,
 #: ``estimate_<u>``, ``truth_<u>`` follow)
 COLUMNS = (
-    "scenario", "estimator", "params", "overrides", "seed", "applicable", "status", "reason",
-    "t_converged", "final_error", "iae", "chattering", "diverged", "steps_per_second",
-    "wall_seconds", "dt", "duration", "unknowns", "log_errors",
+    "scenario",
+    "estimator",
+    "params",
+    "overrides",
+    "seed",
+    "applicable",
+    "status",
+    "reason",
+    "t_converged",
+    "final_error",
+    "iae",
+    "chattering",
+    "diverged",
+    "steps_per_second",
+    "wall_seconds",
+    "dt",
+    "duration",
+    "unknowns",
+    "log_errors",
 )
 
 #: columns that depend on the machine, not on the computation
@@ -125,8 +162,9 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text).strip("_")[:60]
 
 
-def _cell_dir(base: str, cell_scenario: str, estimator: str, params: Mapping,
-              overrides: Mapping) -> str:
+def _cell_dir(
+    base: str, cell_scenario: str, estimator: str, params: Mapping, overrides: Mapping
+) -> str:
     label = estimator
     extra = {**dict(params), **dict(overrides)}
     if extra:
@@ -178,8 +216,12 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
     sc = cell.scenario
     names = sc.unknown_names
     base = {
-        "scenario": sc.name, "estimator": cell.estimator, "params": _json(cell.params),
-        "overrides": _json(cell.overrides), "dt": sc.dt, "duration": sc.duration,
+        "scenario": sc.name,
+        "estimator": cell.estimator,
+        "params": _json(cell.params),
+        "overrides": _json(cell.overrides),
+        "dt": sc.dt,
+        "duration": sc.duration,
         "unknowns": ",".join(names),
     }
     start = time.perf_counter()
@@ -187,14 +229,30 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
     def failed(status: str, reason: str) -> dict[str, Any]:
         rows = []
         for seed in cell.seeds:
-            row = {**base, "seed": int(seed), "applicable": status != "not applicable",
-                   "status": status, "reason": reason, "t_converged": math.nan,
-                   "final_error": math.nan, "iae": math.nan, "chattering": math.nan,
-                   "diverged": False, "steps_per_second": math.nan,
-                   "wall_seconds": time.perf_counter() - start, "log_errors": ""}
+            row = {
+                **base,
+                "seed": int(seed),
+                "applicable": status != "not applicable",
+                "status": status,
+                "reason": reason,
+                "t_converged": math.nan,
+                "final_error": math.nan,
+                "iae": math.nan,
+                "chattering": math.nan,
+                "diverged": False,
+                "steps_per_second": math.nan,
+                "wall_seconds": time.perf_counter() - start,
+                "log_errors": "",
+            }
             for u in names:
-                row.update({f"final_error_{u}": math.nan, f"abs_error_{u}": math.nan,
-                            f"estimate_{u}": math.nan, f"truth_{u}": math.nan})
+                row.update(
+                    {
+                        f"final_error_{u}": math.nan,
+                        f"abs_error_{u}": math.nan,
+                        f"estimate_{u}": math.nan,
+                        f"truth_{u}": math.nan,
+                    }
+                )
             rows.append(row)
         return {"index": cell.index, "rows": rows, "series": None}
 
@@ -221,24 +279,39 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
     rows = []
     for k, seed in enumerate(batch.seeds):
         diverged = bool(batch.diverged[k])
-        row = {**base, "seed": int(seed), "applicable": True,
-               "status": "diverged" if diverged else "ok", "reason": "",
-               "t_converged": float(t_conv[k]), "final_error": float(norm_err[k].max()),
-               "iae": float(iae[k]), "chattering": float(chat[k]), "diverged": diverged,
-               "steps_per_second": float(batch.steps_per_second), "wall_seconds": wall,
-               "log_errors": "; ".join(batch.log_errors)}
+        row = {
+            **base,
+            "seed": int(seed),
+            "applicable": True,
+            "status": "diverged" if diverged else "ok",
+            "reason": "",
+            "t_converged": float(t_conv[k]),
+            "final_error": float(norm_err[k].max()),
+            "iae": float(iae[k]),
+            "chattering": float(chat[k]),
+            "diverged": diverged,
+            "steps_per_second": float(batch.steps_per_second),
+            "wall_seconds": wall,
+            "log_errors": "; ".join(batch.log_errors),
+        }
         for c, u in enumerate(names):
-            row.update({f"final_error_{u}": float(norm_err[k, c]),
-                        f"abs_error_{u}": float(abs_err[k, c]),
-                        f"estimate_{u}": float(est_end[k, c]),
-                        f"truth_{u}": float(truth_end[k, c])})
+            row.update(
+                {
+                    f"final_error_{u}": float(norm_err[k, c]),
+                    f"abs_error_{u}": float(abs_err[k, c]),
+                    f"estimate_{u}": float(est_end[k, c]),
+                    f"truth_{u}": float(truth_end[k, c]),
+                }
+            )
         rows.append(row)
     S = batch.times.size
     idx = np.unique(np.linspace(0, S - 1, min(S, PLOT_POINTS)).round().astype(np.int64))
     err = np.abs(batch.estimates[idx] - batch.truths[idx]) / span
     series = {
-        "t": batch.times[idx], "estimate": _quantiles(batch.estimates[idx]),
-        "error": _quantiles(err), "truth": np.median(batch.truths[idx], axis=1),
+        "t": batch.times[idx],
+        "estimate": _quantiles(batch.estimates[idx]),
+        "error": _quantiles(err),
+        "truth": np.median(batch.truths[idx], axis=1),
         "unknowns": list(names),
     }
     return {"index": cell.index, "rows": rows, "series": series}
@@ -250,8 +323,9 @@ def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict
     when the data or the model give one (else NaN)."""
     from .fit import fit_batch
 
-    results = fit_batch(None, cell.scenario, est, seeds=list(cell.seeds), log_dir=cell.log_dir,
-                        analyse=False)
+    results = fit_batch(
+        None, cell.scenario, est, seeds=list(cell.seeds), log_dir=cell.log_dir, analyse=False
+    )
     wall = time.perf_counter() - start
     first = results[0]
     span = first.high - first.low
@@ -260,27 +334,54 @@ def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict
         truth = r.truth if r.truth is not None else np.full(len(r.unknowns), np.nan)
         abs_err = np.abs(r.estimate - truth)
         norm_err = abs_err / span
-        tail = r.estimates[int(0.8 * len(r.estimates)):]
-        row = {**base, "seed": r.seed, "applicable": True, "status": "ok", "reason": "",
-               "t_converged": math.nan if r.t_converged is None else r.t_converged,
-               "final_error": float(np.max(norm_err)), "iae": math.nan,
-               "chattering": float(np.nanmax(np.nanstd(tail, axis=0) / span)),
-               "diverged": False, "steps_per_second": r.samples * len(results) / wall,
-               "wall_seconds": wall, "dt": r.dt, "duration": float(r.times[-1]),
-               "log_errors": "; ".join(r.log_errors)}
+        tail = r.estimates[int(0.8 * len(r.estimates)) :]
+        row = {
+            **base,
+            "seed": r.seed,
+            "applicable": True,
+            "status": "ok",
+            "reason": "",
+            "t_converged": math.nan if r.t_converged is None else r.t_converged,
+            "final_error": float(np.max(norm_err)),
+            "iae": math.nan,
+            "chattering": float(np.nanmax(np.nanstd(tail, axis=0) / span)),
+            "diverged": False,
+            "steps_per_second": r.samples * len(results) / wall,
+            "wall_seconds": wall,
+            "dt": r.dt,
+            "duration": float(r.times[-1]),
+            "log_errors": "; ".join(r.log_errors),
+        }
         for c, u in enumerate(r.unknowns):
-            row.update({f"final_error_{u}": float(norm_err[c]), f"abs_error_{u}": float(abs_err[c]),
-                        f"estimate_{u}": float(r.estimate[c]), f"truth_{u}": float(truth[c])})
+            row.update(
+                {
+                    f"final_error_{u}": float(norm_err[c]),
+                    f"abs_error_{u}": float(abs_err[c]),
+                    f"estimate_{u}": float(r.estimate[c]),
+                    f"truth_{u}": float(truth[c]),
+                }
+            )
         rows.append(row)
-    idx = np.unique(np.linspace(0, len(first.times) - 1, min(len(first.times), PLOT_POINTS))
-                    .round().astype(np.int64))
+    idx = np.unique(
+        np.linspace(0, len(first.times) - 1, min(len(first.times), PLOT_POINTS))
+        .round()
+        .astype(np.int64)
+    )
     stack = np.stack([r.estimates[idx] for r in results], axis=1)  # (T, N, U)
-    truths = np.stack([np.broadcast_to(r.truth if r.truth is not None else np.nan,
-                                       (len(r.unknowns),)) for r in results])
+    truths = np.stack(
+        [
+            np.broadcast_to(r.truth if r.truth is not None else np.nan, (len(r.unknowns),))
+            for r in results
+        ]
+    )
     err = np.abs(stack - truths[None]) / span
-    series = {"t": first.times[idx], "estimate": _quantiles(stack), "error": _quantiles(err),
-              "truth": np.median(np.broadcast_to(truths, stack.shape), axis=1),
-              "unknowns": list(first.unknowns)}
+    series = {
+        "t": first.times[idx],
+        "estimate": _quantiles(stack),
+        "error": _quantiles(err),
+        "truth": np.median(np.broadcast_to(truths, stack.shape), axis=1),
+        "unknowns": list(first.unknowns),
+    }
     return {"index": cell.index, "rows": rows, "series": series}
 
 
@@ -290,9 +391,9 @@ def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict
 def _classify(key: str) -> tuple[str, str]:
     """("scenario" | "estimator" | "method", key without its prefix)."""
     if key.startswith("scenario."):
-        return "scenario", key[len("scenario."):]
+        return "scenario", key[len("scenario.") :]
     if key.startswith("estimator."):
-        return "estimator", key[len("estimator."):]
+        return "estimator", key[len("estimator.") :]
     if key == "method":
         return "method", key
     if key.split(".")[0] in SCENARIO_KEYS:
@@ -316,21 +417,24 @@ def apply_overrides(scenario, overrides: Mapping[str, Any]):
                 try:
                     node = node[int(part)]
                 except (ValueError, IndexError):
-                    raise ValueError(f"{key}: {'.'.join(parts[:depth + 1])} is not an index of "
-                                     f"a list of {len(node)}") from None
+                    raise ValueError(
+                        f"{key}: {'.'.join(parts[: depth + 1])} is not an index of "
+                        f"a list of {len(node)}"
+                    ) from None
             else:
                 if part not in node:
                     node[part] = {}
                 node = node[part]
                 if not isinstance(node, (dict, list)):
-                    raise ValueError(f"{key}: {'.'.join(parts[:depth + 1])} is not a table")
+                    raise ValueError(f"{key}: {'.'.join(parts[: depth + 1])} is not a table")
         last = parts[-1]
         if isinstance(node, list):
             try:
                 node[int(last)] = value
             except (ValueError, IndexError):
                 raise ValueError(
-                    f"{key}: {last} is not an index of a list of {len(node)}") from None
+                    f"{key}: {last} is not an index of a list of {len(node)}"
+                ) from None
         else:
             node[last] = value
     out = load_scenario(data)
@@ -369,8 +473,9 @@ def _grid_points(grid: Mapping[str, Any] | None) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
-def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None,
-                method="rk4") -> list[Cell]:
+def build_cells(
+    scenarios, estimators, seeds, *, grid=None, log_dir=None, method="rk4"
+) -> list[Cell]:
     """The cells of a comparison, in the order their rows come out (scenarios, then grid points,
     then estimators). Raises ValueError (bad key, override, parameter name) before any run."""
     from delay_env.env import resolve_scenario
@@ -394,10 +499,11 @@ def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None,
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     points = _grid_points(grid)
-    for key in (grid or {}):
+    for key in grid or {}:
         kind, name = _classify(key)
-        if kind == "estimator" and not any(name in estimator_class(e)._param_names()
-                                           for e, _ in specs):
+        if kind == "estimator" and not any(
+            name in estimator_class(e)._param_names() for e, _ in specs
+        ):
             raise ValueError(
                 f"grid key {key!r} is neither a scenario key nor a parameter of "
                 f"{', '.join(e for e, _ in specs)}"
@@ -432,16 +538,22 @@ def build_cells(scenarios, estimators, seeds, *, grid=None, log_dir=None,
                         params[pname] = v
                 bad = [k for k in params if k not in valid]
                 if bad:
-                    raise ValueError(f"{name}: unknown parameter(s) {', '.join(bad)}; its "
-                                     f"parameters are: {', '.join(sorted(valid)) or '(none)'}")
+                    raise ValueError(
+                        f"{name}: unknown parameter(s) {', '.join(bad)}; its "
+                        f"parameters are: {', '.join(sorted(valid)) or '(none)'}"
+                    )
                 key = (s_idx, _json(shown), name, _json(params))
                 if key in seen:
                     continue
                 seen.add(key)
-                cdir = None if log_dir is None else _cell_dir(str(log_dir), variant.name, name,
-                                                               params, shown)
-                cells.append(Cell(len(cells), variant, name, params, shown, seeds, run_method,
-                                  cdir))
+                cdir = (
+                    None
+                    if log_dir is None
+                    else _cell_dir(str(log_dir), variant.name, name, params, shown)
+                )
+                cells.append(
+                    Cell(len(cells), variant, name, params, shown, seeds, run_method, cdir)
+                )
     return cells
 
 
@@ -496,8 +608,13 @@ def start_local_ray(workers: int | None = None) -> None:
     from ray._private import ray_constants  # read at import: set it if ray came first
 
     ray_constants.ENABLE_RAY_CLUSTER = False
-    ray_module.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                    log_to_driver=False, configure_logging=False, _node_ip_address="127.0.0.1")
+    ray_module.init(
+        num_cpus=workers or os.cpu_count() or 1,
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        _node_ip_address="127.0.0.1",
+    )
 
 
 def _run_ray(cells: list[Cell], address: str, bar, workers: int | None = None) -> list[dict]:
@@ -597,8 +714,9 @@ def compare(
     """
     import pandas as pd
 
-    if workers is not None and (not isinstance(workers, (int, np.integer))
-                                or isinstance(workers, bool) or workers < 1):
+    if workers is not None and (
+        not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1
+    ):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     cells = build_cells(scenarios, estimators, seeds, grid=grid, log_dir=log_dir, method=method)
     bar = _bar(len(cells), progress, "compare")
@@ -654,14 +772,23 @@ def summary_table(table) -> list[dict[str, Any]]:
     keys = ["scenario", "overrides", "estimator", "params"]
     for (scenario, overrides, estimator, params), group in table.groupby(keys, sort=False):
         applicable = bool(group["applicable"].all())
-        status = group["status"].iloc[0] if (group["status"] == group["status"].iloc[0]).all() \
+        status = (
+            group["status"].iloc[0]
+            if (group["status"] == group["status"].iloc[0]).all()
             else ",".join(sorted(set(group["status"])))
-        rec = {"scenario": scenario, "estimator": estimator, "params": params,
-               "overrides": overrides, "label": _label(estimator, params, overrides),
-               "applicable": applicable, "status": status,
-               "reason": group["reason"].iloc[0] if not applicable or status == "error" else "",
-               "seeds": int(len(group)),
-               "converged": int(np.isfinite(group["t_converged"]).sum())}
+        )
+        rec = {
+            "scenario": scenario,
+            "estimator": estimator,
+            "params": params,
+            "overrides": overrides,
+            "label": _label(estimator, params, overrides),
+            "applicable": applicable,
+            "status": status,
+            "reason": group["reason"].iloc[0] if not applicable or status == "error" else "",
+            "seeds": int(len(group)),
+            "converged": int(np.isfinite(group["t_converged"]).sum()),
+        }
         for col in ("t_converged", "final_error", "iae", "chattering", "steps_per_second"):
             v = group[col].to_numpy(dtype=float)
             v = v[np.isfinite(v)]
@@ -674,19 +801,28 @@ def summary_table(table) -> list[dict[str, Any]]:
 
 def summary_markdown(table) -> str:
     """The Markdown summary: per scenario variant, a table of the estimators."""
-    lines = ["# Comparison summary", "",
-             "Median [inter-quartile range] over seeds. t_converged: first time after which "
-             "every unknown stays within max(1 % of its truth, 0.1 % of its range) (converged "
-             "seeds / seeds). final error and IAE are normalised by each unknown's range; "
-             "chattering is the std of the estimate over the last 20 % over its range.", ""]
+    lines = [
+        "# Comparison summary",
+        "",
+        "Median [inter-quartile range] over seeds. t_converged: first time after which "
+        "every unknown stays within max(1 % of its truth, 0.1 % of its range) (converged "
+        "seeds / seeds). final error and IAE are normalised by each unknown's range; "
+        "chattering is the std of the estimate over the last 20 % over its range.",
+        "",
+    ]
     keys = ["scenario", "overrides"]
     for (scenario, overrides), group in table.groupby(keys, sort=False):
         title = scenario if overrides == "{}" else f"{scenario} {overrides}"
         unknowns = group["unknowns"].iloc[0]
-        lines += [f"## {title}", "", f"unknowns: {unknowns}; seeds: {group['seed'].nunique()}", "",
-                  "| estimator | converged | t_converged (s) | final error | IAE (s) | "
-                  "chattering | steps/s |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## {title}",
+            "",
+            f"unknowns: {unknowns}; seeds: {group['seed'].nunique()}",
+            "",
+            "| estimator | converged | t_converged (s) | final error | IAE (s) | "
+            "chattering | steps/s |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for (estimator, params), sub in group.groupby(["estimator", "params"], sort=False):
             label = _label(estimator, params, "{}")
             if not sub["applicable"].all():
@@ -699,7 +835,11 @@ def summary_markdown(table) -> str:
                 continue
             conv = int(np.isfinite(sub["t_converged"]).sum())
             rates = sub["steps_per_second"].to_numpy(dtype=float)
-            sps = float(np.median(rates[np.isfinite(rates)])) if np.isfinite(rates).any() else math.nan
+            sps = (
+                float(np.median(rates[np.isfinite(rates)]))
+                if np.isfinite(rates).any()
+                else math.nan
+            )
             lines.append(
                 f"| {label} | {conv}/{len(sub)} | {_median_iqr(sub['t_converged'])} | "
                 f"{_median_iqr(sub['final_error'])} | {_median_iqr(sub['iae'])} | "
@@ -709,8 +849,9 @@ def summary_markdown(table) -> str:
     return "\n".join(lines)
 
 
-def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path,
-                   path_err: Path) -> None:
+def _plot_scenario(
+    name: str, entries: list[tuple[str, dict]], path_est: Path, path_err: Path
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -745,8 +886,11 @@ def _plot_scenario(name: str, entries: list[tuple[str, dict]], path_est: Path,
                 ax.set_ylabel(f"|{unknowns[c]} error| / range")
             ax.grid(True, alpha=0.3)
         axes[-1, 0].set_xlabel("t (s)")
-        what = "Estimates (median, 10-90 % band over seeds)" if kind == "estimate" else \
-            "Normalised estimation error (median, 10-90 % band over seeds)"
+        what = (
+            "Estimates (median, 10-90 % band over seeds)"
+            if kind == "estimate"
+            else "Normalised estimation error (median, 10-90 % band over seeds)"
+        )
         axes[0, 0].set_title(f"{name}: {what}", fontsize=10)
         axes[0, 0].legend(fontsize=7, loc="best")
         fig.tight_layout()
@@ -827,8 +971,10 @@ def parse_compare_args(args) -> dict[str, Any]:
     names = []
     for name in args.estimator or []:
         if name not in registry.available():
-            raise UsageError(f"--estimator {name}: unknown estimator; available: "
-                             f"{', '.join(registry.available())}")
+            raise UsageError(
+                f"--estimator {name}: unknown estimator; available: "
+                f"{', '.join(registry.available())}"
+            )
         if name not in names:
             names.append(name)
     if not names:
@@ -851,16 +997,19 @@ def parse_compare_args(args) -> dict[str, Any]:
         if head in params and rest:
             if rest not in estimator_class(head)._param_names():
                 known = ", ".join(estimator_class(head)._param_names())
-                raise UsageError(f"--set {key}={text}: {head} has no parameter {rest!r}; its "
-                                 f"parameters are: {known}")
+                raise UsageError(
+                    f"--set {key}={text}: {head} has no parameter {rest!r}; its "
+                    f"parameters are: {known}"
+                )
             params[head][rest] = value
             continue
         kind, name = _classify(key)
         if kind == "estimator":
             takers = [n for n in names if name in estimator_class(n)._param_names()]
             if not takers:
-                raise UsageError(f"--set {key}={text}: not a parameter of {', '.join(names)} "
-                                 "nor a scenario key")
+                raise UsageError(
+                    f"--set {key}={text}: not a parameter of {', '.join(names)} nor a scenario key"
+                )
             for n in takers:
                 params[n][name] = value
         else:
@@ -875,9 +1024,16 @@ def parse_compare_args(args) -> dict[str, Any]:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     del cells
-    return {"scenarios": scenarios, "estimators": [(n, params[n]) for n in names],
-            "seeds": args.seeds, "grid": grid or None, "workers": args.workers, "ray": args.ray,
-            "log_dir": args.log_dir, "out": args.out}
+    return {
+        "scenarios": scenarios,
+        "estimators": [(n, params[n]) for n in names],
+        "seeds": args.seeds,
+        "grid": grid or None,
+        "workers": args.workers,
+        "ray": args.ray,
+        "log_dir": args.log_dir,
+        "out": args.out,
+    }
 
 
 def cmd_compare(args) -> int:
@@ -897,12 +1053,24 @@ def cmd_compare(args) -> int:
         return 2
     errors = table[table["status"] == "error"]
     write_errors = list(table.attrs.get("write_errors", []))
-    files = [str(out / f) for f in ("results.csv", "results.parquet", "summary.md")
-             if not any(f"{out / f}:" in e for e in write_errors)]
+    files = [
+        str(out / f)
+        for f in ("results.csv", "results.parquet", "summary.md")
+        if not any(f"{out / f}:" in e for e in write_errors)
+    ]
     files += sorted(str(p) for p in (out / "plots").glob("*.png"))
     if args.json:
-        print(json.dumps({"out": str(out), "rows": int(len(table)), "files": files,
-                          "summary": summary_table(table)}, default=float))
+        print(
+            json.dumps(
+                {
+                    "out": str(out),
+                    "rows": int(len(table)),
+                    "files": files,
+                    "summary": summary_table(table),
+                },
+                default=float,
+            )
+        )
     else:
         print(summary_markdown(table))
         for f in files:
@@ -910,12 +1078,15 @@ def cmd_compare(args) -> int:
     sys.stdout.flush()
     # after the results: what failed, one line each (the finished cells are all in the table)
     for (scenario, estimator), sub in errors.groupby(["scenario", "estimator"], sort=False):
-        print(f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}",
-              file=sys.stderr)
+        print(
+            f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}", file=sys.stderr
+        )
     logs = table[table["log_errors"].astype(str) != ""] if "log_errors" in table else table[:0]
     for (scenario, estimator), sub in logs.groupby(["scenario", "estimator"], sort=False):
-        print(f"delay-id compare: {scenario} / {estimator}: {sub['log_errors'].iloc[0]}",
-              file=sys.stderr)
+        print(
+            f"delay-id compare: {scenario} / {estimator}: {sub['log_errors'].iloc[0]}",
+            file=sys.stderr,
+        )
     for message in write_errors:
         print(f"delay-id compare: {message}", file=sys.stderr)
     return 1 if len(errors) or len(logs) or write_errors else 0
@@ -930,23 +1101,49 @@ def add_compare_parser(subparsers) -> Any:
         "cell), locally or on Ray; write results.csv, results.parquet, summary.md and plots.",
     )
     p.add_argument("scenario", nargs="+", help="built-in names or paths to .toml files")
-    p.add_argument("--estimator", action="extend", nargs="+", required=True, metavar="NAME",
-                   help="one or more registered estimators (delay-id list)")
+    p.add_argument(
+        "--estimator",
+        action="extend",
+        nargs="+",
+        required=True,
+        metavar="NAME",
+        help="one or more registered estimators (delay-id list)",
+    )
     p.add_argument("--seeds", type=int, default=10, metavar="N", help="seeds 0..N-1 (10)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="an estimator parameter (NAME.key=value for one estimator) or a scenario "
-                   "override such as measurement.noise_std=0.01 (repeatable)")
-    p.add_argument("--grid", action="append", metavar="KEY=V1,V2,...",
-                   help="run every value (repeatable: the product of all grids)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="an estimator parameter (NAME.key=value for one estimator) or a scenario "
+        "override such as measurement.noise_std=0.01 (repeatable)",
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        metavar="KEY=V1,V2,...",
+        help="run every value (repeatable: the product of all grids)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="where results and plots go")
-    p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="cells at once: local processes (default 1), or Ray tasks in flight "
-                   "(default: the cluster's CPUs)")
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run the cells as Ray tasks (no address: a local cluster on this "
-                   "machine's cores, or --workers of them, bound to 127.0.0.1)")
-    p.add_argument("--log-dir", default=None, metavar="DIR",
-                   help="write every episode's .rrd and .mcap there")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="K",
+        help="cells at once: local processes (default 1), or Ray tasks in flight "
+        "(default: the cluster's CPUs)",
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run the cells as Ray tasks (no address: a local cluster on this "
+        "machine's cores, or --workers of them, bound to 127.0.0.1)",
+    )
+    p.add_argument(
+        "--log-dir", default=None, metavar="DIR", help="write every episode's .rrd and .mcap there"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
     return p

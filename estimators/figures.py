@@ -26,10 +26,16 @@ __all__ = ["make_figures", "add_figures_parser", "FIGURES"]
 #: (number, file stem, caption) of every figure, in the paper's order
 FIGURES = (
     (2, "fig02_example1_delta", "Figure 2: Example 1. Delta."),
-    (3, "fig03_example1_h_from_0.8",
-     "Figure 3: Example 1. Plot of h^ for the initial estimate (0.8) below the actual delay."),
-    (4, "fig04_example1_h_from_1.2",
-     "Figure 4: Example 1. Plot of h^ for the initial estimate (1.2) above the actual delay."),
+    (
+        3,
+        "fig03_example1_h_from_0.8",
+        "Figure 3: Example 1. Plot of h^ for the initial estimate (0.8) below the actual delay.",
+    ),
+    (
+        4,
+        "fig04_example1_h_from_1.2",
+        "Figure 4: Example 1. Plot of h^ for the initial estimate (1.2) above the actual delay.",
+    ),
     (5, "fig05_example2_h1", "Figure 5: Estimation of delay h1."),
     (6, "fig06_example2_h2", "Figure 6: Estimation of delay h2."),
     (7, "fig07_example2_delta", "Figure 7: Delta."),
@@ -45,13 +51,27 @@ EXAMPLE1 = {"params": {"gain": 0.3, "discretization": "explicit"}, "method": "eu
 
 def _pretty(caption: str) -> str:
     """The caption with the paper's symbols (matplotlib mathtext)."""
-    return (caption.replace("h^", r"$\hat h$").replace("a^", r"$\hat a$")
-            .replace("Delta1", r"$\Delta_1$").replace("Delta2", r"$\Delta_2$")
-            .replace("Delta", r"$\Delta$").replace("h1", r"$h_1$").replace("h2", r"$h_2$"))
+    return (
+        caption.replace("h^", r"$\hat h$")
+        .replace("a^", r"$\hat a$")
+        .replace("Delta1", r"$\Delta_1$")
+        .replace("Delta2", r"$\Delta_2$")
+        .replace("Delta", r"$\Delta$")
+        .replace("h1", r"$h_1$")
+        .replace("h2", r"$h_2$")
+    )
 
 
-def _save(path: Path, t: np.ndarray, y: np.ndarray, *, caption: str, settings: str,
-          ylabel: str, truth: np.ndarray | None = None) -> Path:
+def _save(
+    path: Path,
+    t: np.ndarray,
+    y: np.ndarray,
+    *,
+    caption: str,
+    settings: str,
+    ylabel: str,
+    truth: np.ndarray | None = None,
+) -> Path:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -73,8 +93,13 @@ def _save(path: Path, t: np.ndarray, y: np.ndarray, *, caption: str, settings: s
     return path
 
 
-def _run(scenario: str, *, guess: dict[str, float] | None = None,
-         params: dict[str, Any] | None = None, method: str = "rk4"):
+def _run(
+    scenario: str,
+    *,
+    guess: dict[str, float] | None = None,
+    params: dict[str, Any] | None = None,
+    method: str = "rk4",
+):
     from .runner import run_batch
 
     return run_batch(scenario, "algorithm_a", [0], params=params or {}, guess=guess, method=method)
@@ -95,8 +120,17 @@ def make_figures(out_dir) -> list[Path]:
 
     def save(num: int, t, y, settings: str, ylabel: str, truth=None) -> None:
         stem, text = caption[num]
-        files.append(_save(out / f"{stem}.png", t, y, caption=text, settings=settings,
-                           ylabel=ylabel, truth=truth))
+        files.append(
+            _save(
+                out / f"{stem}.png",
+                t,
+                y,
+                caption=text,
+                settings=settings,
+                ylabel=ylabel,
+                truth=truth,
+            )
+        )
 
     # Example 1: x' = -0.5 x + x(t - h), h = 1; (63) with L = 0.3, Euler
     ex1 = "Example 1, eq. (63): Algorithm A, explicit sign step, L = 0.3, Euler, dt = 0.001 s"
@@ -119,10 +153,22 @@ def make_figures(out_dir) -> list[Path]:
     col = {name: c for c, name in enumerate(b3.unknowns)}
     save(9, b3.times, b3.residuals[:, 0, 0], ex3, r"$\Delta_1$")
     save(10, b3.times, b3.residuals[:, 0, 1], ex3, r"$\Delta_2$")
-    save(11, b3.times, b3.estimates[:, 0, col["a"]], ex3, r"$\hat a$",
-         truth=b3.truths[:, 0, col["a"]])
-    save(12, b3.times, b3.estimates[:, 0, col["h"]], ex3, r"$\hat h$ (s)",
-         truth=b3.truths[:, 0, col["h"]])
+    save(
+        11,
+        b3.times,
+        b3.estimates[:, 0, col["a"]],
+        ex3,
+        r"$\hat a$",
+        truth=b3.truths[:, 0, col["a"]],
+    )
+    save(
+        12,
+        b3.times,
+        b3.estimates[:, 0, col["h"]],
+        ex3,
+        r"$\hat h$ (s)",
+        truth=b3.truths[:, 0, col["h"]],
+    )
     return files
 
 
@@ -145,10 +191,12 @@ def cmd_figures(args) -> int:
 def add_figures_parser(subparsers) -> Any:
     """Add ``delay-id figures`` to an argparse subparsers object; sets ``func``."""
     p = subparsers.add_parser(
-        "figures", help="regenerate the paper's figures 2-7 and 9-12 as PNG files",
+        "figures",
+        help="regenerate the paper's figures 2-7 and 9-12 as PNG files",
         description="Run Algorithm A on Examples 1-3 and draw the paper's figures 2-7 and 9-12.",
     )
-    p.add_argument("--out", default="figures", metavar="DIR",
-                   help="where the PNG files go (./figures)")
+    p.add_argument(
+        "--out", default="figures", metavar="DIR", help="where the PNG files go (./figures)"
+    )
     p.set_defaults(func=cmd_figures)
     return p

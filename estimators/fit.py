@@ -164,8 +164,9 @@ class FitResult:
             "resampled": self.resampled,
             "jitter": _number(self.jitter),
             "residual_std": numbers(self.residual_std),
-            "identifiable": None if self.identifiability is None else bool(
-                self.identifiability.identifiable),
+            "identifiable": None
+            if self.identifiability is None
+            else bool(self.identifiability.identifiable),
             "files": list(self.files),
             "log_errors": list(self.log_errors),
         }
@@ -176,10 +177,14 @@ class FitResult:
         lines = [f"data {self.data}  model {self.model}  estimator {self.estimator}"]
         grid = f"{self.samples} samples on a {self.dt:g} s grid"
         if self.resampled:
-            grid += f" (resampled from {self.rows} rows; jitter {100 * self.jitter:.1f}% of the step)"
-        lines.append(grid + f", {self.missing} missing, {self.segments} stretch"
-                     f"{'es' if self.segments != 1 else ''} of data"
-                     + (f", {self.unused} samples unused" if self.unused else ""))
+            grid += (
+                f" (resampled from {self.rows} rows; jitter {100 * self.jitter:.1f}% of the step)"
+            )
+        lines.append(
+            grid + f", {self.missing} missing, {self.segments} stretch"
+            f"{'es' if self.segments != 1 else ''} of data"
+            + (f", {self.unused} samples unused" if self.unused else "")
+        )
         head = f"{'unknown':>10} {'estimate':>14} {'stderr':>10}"
         if self.truth is not None:
             head += f" {'truth':>12} {'|error|':>10}"
@@ -190,11 +195,15 @@ class FitResult:
                 line += f" {self.truth[c]:12.6g} {abs(self.estimate[c] - self.truth[c]):10.2e}"
             lines.append(line)
         if self.t_converged is not None:
-            lines.append(f"settled (within 1% of its final value) at t = {self.t_converged:.3f} s;"
-                         f" estimate: the mean over [{self.settled_from:.3f} s, end]")
+            lines.append(
+                f"settled (within 1% of its final value) at t = {self.t_converged:.3f} s;"
+                f" estimate: the mean over [{self.settled_from:.3f} s, end]"
+            )
         else:
-            lines.append("did not settle within 1% of its final value; estimate: the mean of "
-                         "the last 10% of the on-line estimates")
+            lines.append(
+                "did not settle within 1% of its final value; estimate: the mean of "
+                "the last 10% of the on-line estimates"
+            )
         if self.identifiability is not None:
             rep = self.identifiability
             verdict = "identifiable" if rep.identifiable else "NOT identifiable"
@@ -217,8 +226,14 @@ class FitResult:
             est, se = self.estimate[c], self.stderr[c]
             ax.axhline(est, color="k", lw=0.8, ls="--", label="fitted estimate")
             if math.isfinite(se) and se > 0:
-                ax.axhspan(est - 3 * se, est + 3 * se, color="k", alpha=0.12, lw=0,
-                           label="+-3 standard errors")
+                ax.axhspan(
+                    est - 3 * se,
+                    est + 3 * se,
+                    color="k",
+                    alpha=0.12,
+                    lw=0,
+                    label="+-3 standard errors",
+                )
             if self.truth is not None:
                 ax.axhline(self.truth[c], color="tab:green", lw=1.0, label="truth")
             if self.t_converged is not None:
@@ -249,9 +264,9 @@ def _settle(times, estimates, low, high):
     the estimated samples (NaN rows are not estimated): within max(the run's tolerance, 3
     times the jitter) of the tail's median (module docstring)."""
     ok = np.flatnonzero(np.all(np.isfinite(estimates), axis=1))
-    tail = ok[int(math.floor((1.0 - SETTLED_TAIL) * ok.size)):]
+    tail = ok[int(math.floor((1.0 - SETTLED_TAIL) * ok.size)) :]
     ref = np.median(estimates[tail], axis=0)
-    jitter = np.std(estimates[ok[int(math.floor((1.0 - JITTER_TAIL) * ok.size)):]], axis=0)
+    jitter = np.std(estimates[ok[int(math.floor((1.0 - JITTER_TAIL) * ok.size)) :]], axis=0)
     tol = np.maximum(metrics.tolerance(ref, low, high), 3.0 * jitter)
     inside = np.all(np.abs(estimates[ok] - ref) <= tol, axis=1)
     outside = np.flatnonzero(~inside)
@@ -361,8 +376,12 @@ def fit_batch(
                 from logging_tools import VectorEpisodeLogger
 
                 logger = env = VectorEpisodeLogger(
-                    venv, log_dir, formats=tuple(log_formats), estimator=est.name,
-                    estimator_params=est.get_params())
+                    venv,
+                    log_dir,
+                    formats=tuple(log_formats),
+                    estimator=est.name,
+                    estimator_params=est.get_params(),
+                )
             try:
                 options: dict[str, Any] = {"segment": s}
                 if guess:
@@ -377,12 +396,17 @@ def fit_batch(
                     from tqdm.auto import tqdm
 
                     total = sum(seg.steps for f, _ in items for seg in plays[f].segments[0])
-                    bar = tqdm(total=total, desc=f"fit {sc.name} / {est.name}", unit="sample",
-                               leave=False, disable=None)
+                    bar = tqdm(
+                        total=total,
+                        desc=f"fit {sc.name} / {est.name}",
+                        unit="sample",
+                        leave=False,
+                        disable=None,
+                    )
                 segs = [plays[items[n][0]].segments[0][s] for n in members]
                 for a, n in enumerate(members):
                     if held[n] is not None:
-                        estimates[n][held_until[n]:segs[a].start] = held[n]
+                        estimates[n][held_until[n] : segs[a].start] = held[n]
                     estimates[n][segs[a].start] = action[a]
                 for k in range(1, steps + 1):
                     obs, _, _, _, infos = env.step(action)
@@ -407,14 +431,28 @@ def fit_batch(
     results = []
     low, high = plays[0].low, plays[0].low + 1.0 / plays[0].inv_range
     for n, (f, seed) in enumerate(items):
-        results.append(_result(sc, est, recordings[f], plays[f], seed, low, high, estimates[n],
-                               episodes[n], files[n], analyse))
+        results.append(
+            _result(
+                sc,
+                est,
+                recordings[f],
+                plays[f],
+                seed,
+                low,
+                high,
+                estimates[n],
+                episodes[n],
+                files[n],
+                analyse,
+            )
+        )
         results[-1].log_errors = log_errors[n]
     if plot:
         folder = Path(log_dir) if log_dir is not None else Path.cwd()
         for result in results:
-            stem = (f"{_slug(sc.name)}__{est.name}__{_slug(Path(result.data).stem)}"
-                    f"__seed{result.seed}")
+            stem = (
+                f"{_slug(sc.name)}__{est.name}__{_slug(Path(result.data).stem)}__seed{result.seed}"
+            )
             path = folder / f"{stem}.png"
             try:
                 result.files.append(str(result.plot(path)))
@@ -431,24 +469,48 @@ def _result(sc, est, rec, play, seed, low, high, series, episodes, files, analys
     settled = series[first:]
     estimate = settled[np.all(np.isfinite(settled), axis=1)].mean(axis=0)
     try:
-        se = standard_errors(_grid_parts(episodes, first), estimate,
-                             span=_differentiator_samples(est, episodes[0]) - 1)
+        se = standard_errors(
+            _grid_parts(episodes, first),
+            estimate,
+            span=_differentiator_samples(est, episodes[0]) - 1,
+        )
         stderr, residual_std = se.stderr, se.residual_std
     except ValueError:
         stderr, residual_std = np.full(sc.action_size, np.nan), np.full(sc.states, np.nan)
     truth = episodes[-1].truth[-1] if episodes[-1].truth is not None else None
-    gaps = [(float(times[a.stop - 1]), float(times[b.window]))
-            for a, b in zip(segments[:-1], segments[1:])]
+    gaps = [
+        (float(times[a.stop - 1]), float(times[b.window]))
+        for a, b in zip(segments[:-1], segments[1:])
+    ]
     return FitResult(
-        data=rec.source, model=sc.name, estimator=est.name, params=est.get_params(), seed=seed,
-        unknowns=sc.unknown_names, low=low, high=high, times=times, estimates=series,
-        final=series[segments[-1].stop - 1].copy(), estimate=estimate, stderr=stderr,
-        t_converged=t_conv, settled_from=float(times[first]),
+        data=rec.source,
+        model=sc.name,
+        estimator=est.name,
+        params=est.get_params(),
+        seed=seed,
+        unknowns=sc.unknown_names,
+        low=low,
+        high=high,
+        times=times,
+        estimates=series,
+        final=series[segments[-1].stop - 1].copy(),
+        estimate=estimate,
+        stderr=stderr,
+        t_converged=t_conv,
+        settled_from=float(times[first]),
         truth=None if truth is None else np.asarray(truth, dtype=np.float64),
-        samples=rec.samples, rows=rec.rows, missing=rec.missing_count, unused=sum(play.unused),
-        segments=len(segments), residual_std=residual_std, dt=rec.dt, resampled=rec.resampled,
-        jitter=rec.jitter, identifiability=_analyse(episodes, estimate, seed) if analyse else None,
-        gaps=gaps, files=list(files),
+        samples=rec.samples,
+        rows=rec.rows,
+        missing=rec.missing_count,
+        unused=sum(play.unused),
+        segments=len(segments),
+        residual_std=residual_std,
+        dt=rec.dt,
+        resampled=rec.resampled,
+        jitter=rec.jitter,
+        identifiability=_analyse(episodes, estimate, seed) if analyse else None,
+        gaps=gaps,
+        files=list(files),
     )
 
 
@@ -504,6 +566,16 @@ def fit(
         When the estimator cannot take the model.
     """
     return fit_batch(
-        data, model, estimator, seeds=[seed], guess=guess, params=params, columns=columns,
-        log_dir=log_dir, log_formats=log_formats, plot=plot, analyse=analyse, progress=progress,
+        data,
+        model,
+        estimator,
+        seeds=[seed],
+        guess=guess,
+        params=params,
+        columns=columns,
+        log_dir=log_dir,
+        log_formats=log_formats,
+        plot=plot,
+        analyse=analyse,
+        progress=progress,
     )[0]

@@ -15,8 +15,9 @@ the observation at t_k, the truth at t_k, the residual the env reports and the r
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -124,9 +125,13 @@ def run_batch(
     seeds = list(range(seeds)) if isinstance(seeds, (int, np.integer)) else [int(s) for s in seeds]
     N = len(seeds)
     U, n, S = sc.action_size, sc.states, sc.n_steps
-    require_memory(8.0 * S * N * (3 * U + n + 1),
-                   f"the record of {S:.3g} steps x {N} seed{'s' if N != 1 else ''} "
-                   f"({sc.duration:g} s at dt = {sc.dt:g} s)", sc.origin, "duration and dt")
+    require_memory(
+        8.0 * S * N * (3 * U + n + 1),
+        f"the record of {S:.3g} steps x {N} seed{'s' if N != 1 else ''} "
+        f"({sc.duration:g} s at dt = {sc.dt:g} s)",
+        sc.origin,
+        "duration and dt",
+    )
     venv = DelayIdVectorEnv(N, sc, method=method)
     files: list[str] = []
     logger = None
@@ -134,7 +139,10 @@ def run_batch(
         from logging_tools import VectorEpisodeLogger
 
         logger = venv = VectorEpisodeLogger(
-            venv, log_dir, formats=tuple(log_formats), estimator=est.name,
+            venv,
+            log_dir,
+            formats=tuple(log_formats),
+            estimator=est.name,
             estimator_params=est.get_params(),
         )
     S = sc.n_steps
@@ -163,8 +171,10 @@ def run_batch(
         # a diverged sub-env is frozen: the estimator keeps seeing its last finite observation
         dead = ~alive | terminated
         if dead.any():
-            obs = {key: np.where(dead.reshape(-1, *[1] * (v.ndim - 1)), last_obs[key], v)
-                   for key, v in obs.items()}
+            obs = {
+                key: np.where(dead.reshape(-1, *[1] * (v.ndim - 1)), last_obs[key], v)
+                for key, v in obs.items()
+            }
             diverged |= terminated
             alive &= ~terminated
         last_obs = obs
@@ -196,8 +206,20 @@ def run_batch(
         log_errors = [f.message for f in getattr(logger, "failures", [])]
     space = action_space_for(sc)
     return EpisodeBatch(
-        scenario=sc, estimator=est.name, params=est.get_params(), seeds=seeds,
-        unknowns=sc.unknown_names, low=space.low.copy(), high=space.high.copy(), times=times,
-        estimates=estimates, truths=truths, residuals=residuals, rewards=rewards,
-        diverged=diverged, estimator_seconds=spent, files=files, log_errors=log_errors,
+        scenario=sc,
+        estimator=est.name,
+        params=est.get_params(),
+        seeds=seeds,
+        unknowns=sc.unknown_names,
+        low=space.low.copy(),
+        high=space.high.copy(),
+        times=times,
+        estimates=estimates,
+        truths=truths,
+        residuals=residuals,
+        rewards=rewards,
+        diverged=diverged,
+        estimator_seconds=spent,
+        files=files,
+        log_errors=log_errors,
     )

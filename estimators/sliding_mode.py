@@ -54,22 +54,27 @@ at delays off the grid), so it takes ``"savgol"`` and ``"central"`` too.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from delay_env import core
 from delay_env.recorded import fill_recorded_pasts, recorded_past_points
 from delay_env.resources import history_cause, require_memory
-from delay_env.signals import InputSignal, pack_signals, signal_capacity
 from delay_env.scenario_types import Scenario
+from delay_env.signals import InputSignal, pack_signals, signal_capacity
 
 from . import _sliding_kernels as kern
 from .base import Estimator, NotApplicable, ObservationError, register
 
 __all__ = ["SlidingModeEstimator", "AlgorithmA", "AlgorithmB", "AlgorithmC", "DistributedDelay"]
 
-_DISCRETIZATIONS = {"explicit": kern.EXPLICIT, "implicit": kern.IMPLICIT, "saturated": kern.SATURATED}
+_DISCRETIZATIONS = {
+    "explicit": kern.EXPLICIT,
+    "implicit": kern.IMPLICIT,
+    "saturated": kern.SATURATED,
+}
 _DIFFERENTIATORS = ("savgol", "central", "difference", "levant")
 #: centred differentiators: the switching function is evaluated at t - tau (31)
 _CENTRED = ("savgol", "central")
@@ -243,9 +248,11 @@ class SlidingModeEstimator(Estimator):
             raise ValueError(
                 f"{self.name}: savgol_window must be > 0 seconds, got {self.savgol_window!r}"
             )
-        if self.savgol_order is not None and (isinstance(self.savgol_order, bool) or not
-                                              isinstance(self.savgol_order, int)
-                                              or self.savgol_order < 1):
+        if self.savgol_order is not None and (
+            isinstance(self.savgol_order, bool)
+            or not isinstance(self.savgol_order, int)
+            or self.savgol_order < 1
+        ):
             raise ValueError(
                 f"{self.name}: savgol_order must be an integer >= 1, got {self.savgol_order!r}"
             )
@@ -323,7 +330,9 @@ class SlidingModeEstimator(Estimator):
         self._dt = dt = float(models[0]["dt"])
         capacity = signal_capacity(sc, [m["input"] for m in models])
         samples = max(1, -(-U // n))
-        window = self.window if self.window is not None else (max(1.0, sc.h_max / 2) if U > n else 0.0)
+        window = (
+            self.window if self.window is not None else (max(1.0, sc.h_max / 2) if U > n else 0.0)
+        )
         if samples == 1 or window <= 0.0 or self._law == kern.LAW_B:
             samples, window = 1, 0.0
         self._samples = samples
@@ -331,15 +340,21 @@ class SlidingModeEstimator(Estimator):
         q, order = self._savgol(models, sc, dt)
         M = core.history_length(sc) + (samples - 1) * self._spacing + 2 * q
         W = recorded_past_points(models)
-        require_memory(8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
-                       f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
-                       f"sub-env{'s' if N != 1 else ''}", sc.origin, history_cause(sc))
+        require_memory(
+            8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
+            f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
+            f"sub-env{'s' if N != 1 else ''}",
+            sc.origin,
+            history_cause(sc),
+        )
         self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
         self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
         fill_recorded_pasts(self._hist, models, self._pi, self._pf)
         self._kstep = np.zeros(N, dtype=np.int64)
         self._sigs = pack_signals([m["input"] for m in models], capacity, p)
-        self._work = np.zeros((N, core.work_size(sc) + 8 * (n + p) + len(sc.terms) * n + 4 * n + 16))
+        self._work = np.zeros(
+            (N, core.work_size(sc) + 8 * (n + p) + len(sc.terms) * n + 4 * n + 16)
+        )
         self._theta = np.array([m["guess"] for m in models], dtype=np.float64).reshape(N, U)
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
         self._high = np.asarray(models[0]["high"], dtype=np.float64)
@@ -391,8 +406,11 @@ class SlidingModeEstimator(Estimator):
             tau = NOISY_RESIDUAL_FILTER
         self._alpha = dt / (tau + dt)
         self._q = q
-        self._coefficients = centred_coefficients(q, order, dt) if q else (
-            np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)))
+        self._coefficients = (
+            centred_coefficients(q, order, dt)
+            if q
+            else (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)))
+        )
         self._ebar = np.zeros((N, samples * n))
         self._gbar = np.zeros((N, samples * n, U))
         return self._theta.copy()
@@ -425,11 +443,36 @@ class SlidingModeEstimator(Estimator):
         else:
             xd = np.zeros_like(x)
         bad = kern.sliding_mode_update(
-            x, xd, self._hist, self._kstep, self._sigs, self._pi, self._pf, self._theta,
-            self._theta_rows, self._gain, self._auto, self._gscale, self._decay, self._law,
-            self._disc, self._eps, self._low, self._high, self._row_cols, self._x0, self._dt,
-            self._work, self._delta, self._samples, self._spacing, self._alpha, self._ebar,
-            self._gbar, self._q, *self._coefficients,
+            x,
+            xd,
+            self._hist,
+            self._kstep,
+            self._sigs,
+            self._pi,
+            self._pf,
+            self._theta,
+            self._theta_rows,
+            self._gain,
+            self._auto,
+            self._gscale,
+            self._decay,
+            self._law,
+            self._disc,
+            self._eps,
+            self._low,
+            self._high,
+            self._row_cols,
+            self._x0,
+            self._dt,
+            self._work,
+            self._delta,
+            self._samples,
+            self._spacing,
+            self._alpha,
+            self._ebar,
+            self._gbar,
+            self._q,
+            *self._coefficients,
         )
         if bad >= 0:
             key = "x" if not np.isfinite(x[bad]).all() else "xdot"

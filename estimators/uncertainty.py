@@ -99,8 +99,9 @@ def _errors(ep: RecordedEpisode, theta: np.ndarray, steps: np.ndarray, span: int
     lk = trajectory.lookup
     p = ep.scenario.inputs
     work = np.zeros(8 * (n + p) + 16)
-    kern.integral_residuals_along(both, lk.hist, lk.sig, lk.pi, lk.pf, theta,
-                                  np.ascontiguousarray(ep.x[0]), value, jac, work)
+    kern.integral_residuals_along(
+        both, lk.hist, lk.sig, lk.pi, lk.pf, theta, np.ascontiguousarray(ep.x[0]), value, jac, work
+    )
     K = steps.size
     # (55) between t_k - m and t_k: the equation error integrated over the span
     return value[:K] - value[K:], jac[:K] - jac[K:]
@@ -145,8 +146,9 @@ def standard_errors(
     scale = np.trace(sigma) / n if n else 0.0
     sigma = sigma + (1e-12 * scale + 1e-300) * np.eye(n)
     sigma_inv = np.linalg.inv(sigma)
-    lag = max(span + int(math.ceil(sc.h_max / sc.dt)),
-              int(math.floor(4.0 * (K / 100.0) ** (2.0 / 9.0))))
+    lag = max(
+        span + int(math.ceil(sc.h_max / sc.dt)), int(math.floor(4.0 * (K / 100.0) ** (2.0 / 9.0)))
+    )
     A = np.zeros((U, U))
     B = np.zeros((U, U))
     for r, S in zip(residuals, sensitivities):

@@ -37,8 +37,9 @@ def is_cold() -> bool:
 
 def _heartbeat(stop: threading.Event, stream: TextIO, start: float) -> None:
     while not stop.wait(HEARTBEAT):
-        print(f"  ... still compiling ({time.perf_counter() - start:.0f} s)", file=stream,
-              flush=True)
+        print(
+            f"  ... still compiling ({time.perf_counter() - start:.0f} s)", file=stream, flush=True
+        )
 
 
 def ensure_compiled(stream: TextIO | None = None) -> float | None:
@@ -48,8 +49,12 @@ def ensure_compiled(stream: TextIO | None = None) -> float | None:
     if not is_cold():
         return None
     stream = stream or sys.stderr
-    print(f"compiling the simulation core and the estimators for this machine, once "
-          f"({COLD_COMPILE}; later runs load them from the cache) ...", file=stream, flush=True)
+    print(
+        f"compiling the simulation core and the estimators for this machine, once "
+        f"({COLD_COMPILE}; later runs load them from the cache) ...",
+        file=stream,
+        flush=True,
+    )
     start = time.perf_counter()
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeat, args=(stop, stream, start), daemon=True)

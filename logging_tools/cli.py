@@ -50,7 +50,9 @@ class _ArgumentParser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _ArgumentParser(prog="delay-logs", description="Inspect, verify, convert, view and recover episode logs.")
+    parser = _ArgumentParser(
+        prog="delay-logs", description="Inspect, verify, convert, view and recover episode logs."
+    )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
     info = commands.add_parser("info", help="steps, series, duration and metadata of a log file")
     info.add_argument("file", type=Path)
@@ -68,8 +70,14 @@ def _parser() -> argparse.ArgumentParser:
     view = commands.add_parser("view", help="open log files in the Rerun viewer")
     view.add_argument("files", type=Path, nargs="+")
     view.add_argument("--web", action="store_true", help="serve the web viewer even with a display")
-    view.add_argument("--dry-run", action="store_true", help="print the viewer command instead of running it")
-    view.add_argument("--bind", metavar="ADDRESS", help="address the web viewer listens on (rerun's default: 0.0.0.0)")
+    view.add_argument(
+        "--dry-run", action="store_true", help="print the viewer command instead of running it"
+    )
+    view.add_argument(
+        "--bind",
+        metavar="ADDRESS",
+        help="address the web viewer listens on (rerun's default: 0.0.0.0)",
+    )
     recovery = commands.add_parser(
         "recover",
         help="finish a file left by a killed process, or read around its damaged parts",
@@ -77,7 +85,9 @@ def _parser() -> argparse.ArgumentParser:
         "writer had flushed, and every chunk (MCAP) or message (.rrd) around a damaged one; say which steps were lost.",
     )
     recovery.add_argument("file", type=Path)
-    recovery.add_argument("-o", "--output", type=Path, help="output file (default: FILE.recovered.EXT)")
+    recovery.add_argument(
+        "-o", "--output", type=Path, help="output file (default: FILE.recovered.EXT)"
+    )
     return parser
 
 
@@ -114,12 +124,27 @@ def _info(arguments: argparse.Namespace) -> int:
     print(f"{summary['file']}: {summary['format']}, {status}")
     print(f"steps: {summary['steps']}")
     if summary["steps"]:
-        print(f"time: {summary['start_time']:g} .. {summary['end_time']:g} s (duration {summary['duration']:g} s)")
+        print(
+            f"time: {summary['start_time']:g} .. {summary['end_time']:g} s (duration {summary['duration']:g} s)"
+        )
     print("series:")
     for name, shape in summary["series"].items():
         print(f"  {name}  {tuple(shape)}")
     print("metadata:")
-    for key in ("name", "env_id", "scenario", "estimator", "estimator_params", "seed", "episode_index", "env_index", "time_source", "dt", "unknowns", "end"):
+    for key in (
+        "name",
+        "env_id",
+        "scenario",
+        "estimator",
+        "estimator_params",
+        "seed",
+        "episode_index",
+        "env_index",
+        "time_source",
+        "dt",
+        "unknowns",
+        "end",
+    ):
         if meta.get(key) is not None:
             print(f"  {key}: {json.dumps(meta[key], sort_keys=True)}")
     return EXIT_OK
@@ -132,7 +157,10 @@ def _verify_one(path: Path) -> tuple[str | None, str]:
     except LoggingError as error:
         return error.reason or str(error), ""
     if not columns.complete:
-        return "unfinished (its writer was killed?); `delay-logs recover` saves the complete steps", ""
+        return (
+            "unfinished (its writer was killed?); `delay-logs recover` saves the complete steps",
+            "",
+        )
     time = columns.time
     if len(time) > 1 and not np.all(np.diff(time) > 0):
         return "time is not strictly increasing", ""
@@ -156,7 +184,9 @@ def _verify_one(path: Path) -> tuple[str | None, str]:
     if len(time):
         summary += f", t = {time[0]:g}-{time[-1]:g} s"
     if declared_lost:
-        runs = ", ".join(f"{first}-{last}" if first != last else f"{first}" for first, last in declared_lost)
+        runs = ", ".join(
+            f"{first}-{last}" if first != last else f"{first}" for first, last in declared_lost
+        )
         summary += f", steps {runs} lost (recovered)"
     return None, summary
 
@@ -215,7 +245,13 @@ def _recover(arguments: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"info": _info, "verify": _verify, "convert": _convert, "view": _view, "recover": _recover}
+_COMMANDS = {
+    "info": _info,
+    "verify": _verify,
+    "convert": _convert,
+    "view": _view,
+    "recover": _recover,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -107,10 +107,17 @@ def align_series(
     for name, (steps, values) in per_series.items():
         steps_unique, first = np.unique(steps, return_index=True)
         unique[name] = (steps_unique, values[first])
-        common = steps_unique if common is None else np.intersect1d(common, steps_unique, assume_unique=True)
+        common = (
+            steps_unique
+            if common is None
+            else np.intersect1d(common, steps_unique, assume_unique=True)
+        )
     if common is None:
         return np.zeros(0, np.int64), {}
-    aligned = {name: values[np.searchsorted(steps_unique, common)] for name, (steps_unique, values) in unique.items()}
+    aligned = {
+        name: values[np.searchsorted(steps_unique, common)]
+        for name, (steps_unique, values) in unique.items()
+    }
     return common.astype(np.int64), aligned
 
 

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from .columns import RawColumns
-from .errors import LogDirectoryError, LogFileExistsError, LoggingError
 from .episode import read_columns
+from .errors import LogDirectoryError, LogFileExistsError, LoggingError
 from .files import EXTENSIONS
 from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
 from .rerun_adapter import RrdEpisodeWriter
@@ -41,7 +41,9 @@ def layout_of(columns: RawColumns) -> tuple[SeriesSpec, ...]:
     return tuple(layout)
 
 
-def write_columns(columns: RawColumns, destination: Path, file_format: str, meta: dict[str, Any]) -> None:
+def write_columns(
+    columns: RawColumns, destination: Path, file_format: str, meta: dict[str, Any]
+) -> None:
     """Write ``columns`` as a finished file of ``file_format`` at ``destination`` (created new).
 
     Raises
@@ -57,22 +59,31 @@ def write_columns(columns: RawColumns, destination: Path, file_format: str, meta
     except FileExistsError:
         raise LogFileExistsError(f"{destination} already exists") from None
     except OSError as error:
-        raise LogDirectoryError(f"cannot create {destination}: {error.strerror or error}") from error
+        raise LogDirectoryError(
+            f"cannot create {destination}: {error.strerror or error}"
+        ) from error
     end = dict(meta.get("end") or {})
     try:
         if file_format == "rrd":
             recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, destination.resolve().as_uri()))
             stream = os.fdopen(descriptor, "wb", buffering=0)
             writer: Any = RrdEpisodeWriter(
-                destination, recording_id=recording_id, recording_name=destination.stem, stream=stream
+                destination,
+                recording_id=recording_id,
+                recording_name=destination.stem,
+                stream=stream,
             )
         else:
-            writer = McapEpisodeWriter(os.fdopen(descriptor, "wb"), destination, capacity=BLOCK_STEPS)
+            writer = McapEpisodeWriter(
+                os.fdopen(descriptor, "wb"), destination, capacity=BLOCK_STEPS
+            )
         writer.begin(layout, meta)
         names = [spec.name for spec in layout if spec.name != TIME_SERIES]
         for start in range(0, len(columns.steps), BLOCK_STEPS):
             stop = start + BLOCK_STEPS
-            blocks = [(name, np.ascontiguousarray(columns.values[name][start:stop])) for name in names]
+            blocks = [
+                (name, np.ascontiguousarray(columns.values[name][start:stop])) for name in names
+            ]
             writer.write_block(columns.time[start:stop], columns.steps[start:stop], blocks)
         if isinstance(writer, RrdEpisodeWriter):
             writer.write_meta(meta)
@@ -110,7 +121,9 @@ def convert(source: Path, destination: Path | None = None) -> tuple[Path, int]:
     else:
         target_format = {".rrd": "rrd", ".mcap": "mcap"}.get(destination.suffix.lower())
         if target_format is None:
-            raise LoggingError(f"cannot tell the output format from {destination}: use .rrd or .mcap")
+            raise LoggingError(
+                f"cannot tell the output format from {destination}: use .rrd or .mcap"
+            )
     write_columns(columns, destination, target_format, dict(columns.meta))
     return destination, len(columns.steps)
 
@@ -153,9 +166,13 @@ def recover(source: Path, destination: Path | None = None) -> Recovery:
     }
     if lost:
         meta["end"]["lost_steps"] = [[run.first, run.last] for run in lost]
-        meta["end"]["steps_logged"] = max(total or 0, lost[-1].last, int(columns.steps[-1]) if steps else 0)
+        meta["end"]["steps_logged"] = max(
+            total or 0, lost[-1].last, int(columns.steps[-1]) if steps else 0
+        )
     if "reward" in columns.values:
         meta["end"]["return"] = float(np.nansum(columns.values["reward"]))
     destination = destination or recovered_path(source)
     write_columns(columns, destination, source_format, meta)
-    return Recovery(destination, steps, source=source, total_steps=total, lost=lost, other_damage=other_damage)
+    return Recovery(
+        destination, steps, source=source, total_steps=total, lost=lost, other_damage=other_damage
+    )

@@ -30,7 +30,13 @@ from typing import Any
 import numpy as np
 
 from .columns import RawColumns
-from .errors import IncompleteLogError, LogFileNotFoundError, LoggingError, NotALogFileError, file_error
+from .errors import (
+    IncompleteLogError,
+    LogFileNotFoundError,
+    LoggingError,
+    NotALogFileError,
+    file_error,
+)
 from .mcap_format import MCAP_MAGIC, read_mcap_columns
 from .rerun_adapter import RRD_MAGIC, read_rrd_columns
 from .series import layout_from_json
@@ -83,7 +89,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     """
     file_path = Path(path)
     if not file_path.exists():
-        raise file_error(LogFileNotFoundError, file_path, "no such file", f"no such file: {file_path}")
+        raise file_error(
+            LogFileNotFoundError, file_path, "no such file", f"no such file: {file_path}"
+        )
     if file_path.is_dir():
         reason = "a directory, not a log file"
         raise file_error(NotALogFileError, file_path, reason, f"{file_path} is {reason}")
@@ -92,7 +100,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
             head = stream.read(len(MCAP_MAGIC))
     except OSError as error:
         text = error.strerror or str(error)
-        raise file_error(LoggingError, file_path, f"cannot be read: {text}", f"cannot read {file_path}: {text}") from error
+        raise file_error(
+            LoggingError, file_path, f"cannot be read: {text}", f"cannot read {file_path}: {text}"
+        ) from error
     if not head:
         reason = "empty (its writer stopped before writing anything)"
         raise file_error(NotALogFileError, file_path, reason, f"{file_path} is {reason}")
@@ -130,7 +140,12 @@ def read_columns(path: str | os.PathLike[str], *, salvage: bool = False) -> tupl
         raise file_error(NotALogFileError, path, reason) from error
     end = columns.meta.get("end")
     declared = end.get("steps") if isinstance(end, dict) else None
-    if not salvage and columns.complete and isinstance(declared, int) and declared != len(columns.steps):
+    if (
+        not salvage
+        and columns.complete
+        and isinstance(declared, int)
+        and declared != len(columns.steps)
+    ):
         # A part that the reader skipped without noticing (an MCAP record of unknown kind, ...).
         reason = (
             f"cannot be decoded as an episode log: its end record says {declared} steps, {len(columns.steps)} "
@@ -150,10 +165,17 @@ def episode_from_columns(columns: RawColumns, path: Path | None = None) -> Episo
         if spec is None:
             data[name] = values
             continue
-        shaped = values.reshape((count, *spec.shape)) if values.size == count * spec.width else values
+        shaped = (
+            values.reshape((count, *spec.shape)) if values.size == count * spec.width else values
+        )
         data[name] = spec.restore_dtype(shaped)
     return Episode(
-        time=columns.time, data=data, meta=columns.meta, path=path, complete=columns.complete, steps=columns.steps
+        time=columns.time,
+        data=data,
+        meta=columns.meta,
+        path=path,
+        complete=columns.complete,
+        steps=columns.steps,
     )
 
 
@@ -181,5 +203,7 @@ def read_episode(path: str | os.PathLike[str], *, allow_incomplete: bool = False
     """
     _, columns = read_columns(path)
     if not columns.complete and not allow_incomplete:
-        raise IncompleteLogError(f"{path} was not finished by its writer; `delay-logs recover {path}` repairs it")
+        raise IncompleteLogError(
+            f"{path} was not finished by its writer; `delay-logs recover {path}` repairs it"
+        )
     return episode_from_columns(columns, Path(path))

@@ -33,7 +33,9 @@ def check_log_directory(log_dir: str | os.PathLike[str]) -> Path:
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise LogDirectoryError(f"cannot create log directory {directory}: {error.strerror or error}") from error
+        raise LogDirectoryError(
+            f"cannot create log directory {directory}: {error.strerror or error}"
+        ) from error
     if not directory.is_dir():
         raise LogDirectoryError(f"log directory {directory} is not a directory")
     probe = directory / f".delay-logs-probe-{os.getpid()}-{uuid.uuid4().hex}"
@@ -42,7 +44,9 @@ def check_log_directory(log_dir: str | os.PathLike[str]) -> Path:
         os.close(descriptor)
         os.unlink(probe)
     except OSError as error:
-        raise LogDirectoryError(f"cannot write to log directory {directory}: {error.strerror or error}") from error
+        raise LogDirectoryError(
+            f"cannot write to log directory {directory}: {error.strerror or error}"
+        ) from error
     return directory
 
 
@@ -83,11 +87,15 @@ def claim_episode_files(
         except FileExistsError:
             release(claimed)
             if overwrite:
-                raise LogDirectoryError(f"{directory / name} is being written by another logger") from None
+                raise LogDirectoryError(
+                    f"{directory / name} is being written by another logger"
+                ) from None
             continue
         except OSError as error:
             release(claimed)
-            raise LogDirectoryError(f"cannot create episode files in {directory}: {error.strerror or error}") from error
+            raise LogDirectoryError(
+                f"cannot create episode files in {directory}: {error.strerror or error}"
+            ) from error
         return claimed
     raise AssertionError("unreachable")
 

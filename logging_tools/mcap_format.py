@@ -243,7 +243,11 @@ class _RowTemplate:
         for index, (channel_id, width) in enumerate(channels):
             prefix = f"c{index}_"
             rows[prefix + "opcode"] = int(Opcode.MESSAGE)
-            rows[prefix + "length"] = _MESSAGE_FIXED_LENGTH + 18 + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
+            rows[prefix + "length"] = (
+                _MESSAGE_FIXED_LENGTH
+                + 18
+                + (1 + len(_varint(8 * width)) + 8 * width if width else 0)
+            )
             rows[prefix + "channel"] = channel_id
             if width:
                 rows[prefix + "key_values"] = _KEY_VALUES
@@ -257,7 +261,9 @@ class _RowTemplate:
             np.ndarray((capacity,), raw, rows, offset + _STEP_FIELDS_OFFSET, (dtype.itemsize,))
             for offset in self.record_offsets
         ]
-        self.value_slots = [rows[f"c{index}_values"] if width else None for index, (_, width) in enumerate(channels)]
+        self.value_slots = [
+            rows[f"c{index}_values"] if width else None for index, (_, width) in enumerate(channels)
+        ]
         self.channel_ids = [channel_id for channel_id, _ in channels]
         self.lock = threading.Lock()
         self._indexes: dict[int, np.ndarray] = {}
@@ -270,7 +276,13 @@ class _RowTemplate:
         index = indexes.pop(count, None)  # put back last: most recently used
         if index is None:
             index_dtype = np.dtype(
-                [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("pairs_length", "<u4"), ("pairs", "<u8", (count, 2))]
+                [
+                    ("opcode", "u1"),
+                    ("length", "<u8"),
+                    ("channel", "<u2"),
+                    ("pairs_length", "<u4"),
+                    ("pairs", "<u8", (count, 2)),
+                ]
             )
             index = np.empty(len(self.channel_ids), index_dtype)
             index["opcode"] = int(Opcode.MESSAGE_INDEX)
@@ -278,7 +290,9 @@ class _RowTemplate:
             index["channel"] = self.channel_ids
             index["pairs_length"] = 16 * count
             row_offsets = np.arange(count, dtype=np.uint64) * np.uint64(self.rows.dtype.itemsize)
-            index["pairs"][:, :, 1] = row_offsets[None, :] + np.asarray(self.record_offsets, np.uint64)[:, None]
+            index["pairs"][:, :, 1] = (
+                row_offsets[None, :] + np.asarray(self.record_offsets, np.uint64)[:, None]
+            )
             while len(indexes) > 1:
                 del indexes[next(iter(indexes))]
         indexes[count] = index
@@ -316,7 +330,11 @@ def _layout_records(layout: tuple[SeriesSpec, ...]) -> _LayoutRecords:
             topic="/" + spec.name,
             message_encoding="protobuf",
             schema_id=schema.id,
-            metadata={"shape": json.dumps(list(spec.shape)), "dtype": spec.dtype, "labels": json.dumps(list(spec.labels))},
+            metadata={
+                "shape": json.dumps(list(spec.shape)),
+                "dtype": spec.dtype,
+                "labels": json.dumps(list(spec.labels)),
+            },
         )
         channels.append(channel)
         widths.append((channel.id, spec.width))
@@ -340,7 +358,9 @@ class McapEpisodeWriter:
         at a third of its cost.
     """
 
-    def __init__(self, stream: IO[bytes], path: Path, *, capacity: int, compression_level: int = -1) -> None:
+    def __init__(
+        self, stream: IO[bytes], path: Path, *, capacity: int, compression_level: int = -1
+    ) -> None:
         self.path = Path(path)
         self._stream = stream
         self._capacity = int(capacity)
@@ -391,12 +411,16 @@ class McapEpisodeWriter:
     def write_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """Write a metadata record (every value JSON-encoded) and index it."""
         data = _record(Metadata(name=name, metadata=_metadata_values(values)))
-        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(data), name=name))
+        self._metadata_indexes.append(
+            MetadataIndex(offset=self._offset, length=len(data), name=name)
+        )
         self._write(data)
         self._stream.flush()
 
     def _write_attachment(self, name: str, media_type: str, payload: bytes) -> None:
-        attachment = Attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=payload)
+        attachment = Attachment(
+            create_time=0, log_time=0, name=name, media_type=media_type, data=payload
+        )
         data = _record(attachment)
         self._attachment_indexes.append(
             AttachmentIndex(
@@ -436,8 +460,12 @@ class McapEpisodeWriter:
         if count == 0 or template is None:
             return
         if count > len(template.rows):
-            raise ValueError(f"a block of {count} steps is longer than the capacity {len(template.rows)}")
-        log_time = (seconds_to_nanoseconds(time) if nanoseconds is None else nanoseconds).view(np.uint64)
+            raise ValueError(
+                f"a block of {count} steps is longer than the capacity {len(template.rows)}"
+            )
+        log_time = (seconds_to_nanoseconds(time) if nanoseconds is None else nanoseconds).view(
+            np.uint64
+        )
         start_time, end_time = int(log_time.min()), int(log_time.max())
         with template.lock:
             step_fields = template.step_fields[:count]
@@ -477,7 +505,10 @@ class McapEpisodeWriter:
             index_data = memoryview(indexes).cast("B")
             index_length = len(index_data)
             self._write(index_data)
-        index_offsets = {channel.id: index_start + i * indexes.dtype.itemsize for i, channel in enumerate(self._channels)}
+        index_offsets = {
+            channel.id: index_start + i * indexes.dtype.itemsize
+            for i, channel in enumerate(self._channels)
+        }
         for channel in self._channels:
             self._channel_message_counts[channel.id] += count
         self._chunk_indexes.append(
@@ -494,7 +525,9 @@ class McapEpisodeWriter:
             )
         )
         self._message_count += count * len(self._channels)
-        self._start_time = start_time if self._start_time is None else min(self._start_time, start_time)
+        self._start_time = (
+            start_time if self._start_time is None else min(self._start_time, start_time)
+        )
         self._end_time = max(self._end_time, end_time)
         self._stream.flush()
 
@@ -541,22 +574,41 @@ class McapEpisodeWriter:
                 ),
             ),
             (Opcode.CHUNK_INDEX, b"".join(_record(index) for index in self._chunk_indexes)),
-            (Opcode.ATTACHMENT_INDEX, b"".join(_record(index) for index in self._attachment_indexes)),
+            (
+                Opcode.ATTACHMENT_INDEX,
+                b"".join(_record(index) for index in self._attachment_indexes),
+            ),
             (Opcode.METADATA_INDEX, b"".join(_record(index) for index in self._metadata_indexes)),
         ]
         summary = bytearray()
         offsets = []
         for opcode, data in groups:
             if data:
-                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary), group_length=len(data)))
+                offsets.append(
+                    SummaryOffset(
+                        group_opcode=opcode,
+                        group_start=summary_start + len(summary),
+                        group_length=len(data),
+                    )
+                )
                 summary += data
         summary_offset_start = summary_start + len(summary)
         for offset in offsets:
             summary += _record(offset)
         crc = zlib.crc32(bytes(summary))
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), crc)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), crc
+        )
         self._write(bytes(summary))
-        self._write(_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc)))
+        self._write(
+            _record(
+                Footer(
+                    summary_start=summary_start,
+                    summary_offset_start=summary_offset_start,
+                    summary_crc=crc,
+                )
+            )
+        )
         self._write(MCAP_MAGIC)
         self._stream.flush()
         self._stream.close()
@@ -604,7 +656,10 @@ def _regular_chunk_payloads(records: memoryview) -> list[tuple[int, np.ndarray]]
             return None
     payload_start = _RECORD_HEADER.size + _MESSAGE_FIXED_LENGTH
     return [
-        (channel_id, rows[:, record_offset + payload_start : record_offset + _RECORD_HEADER.size + length])
+        (
+            channel_id,
+            rows[:, record_offset + payload_start : record_offset + _RECORD_HEADER.size + length],
+        )
         for record_offset, length, channel_id in layout
     ]
 
@@ -704,7 +759,12 @@ def read_mcap_columns(path: Path, *, salvage: bool = False) -> RawColumns:
                 (channel_id,) = struct.unpack_from("<H", records, inner_body)
                 channel = channels.get(channel_id)
                 if channel is not None:
-                    found.append((channel, records[inner_body + _MESSAGE_FIXED_LENGTH : inner_body + inner_length]))
+                    found.append(
+                        (
+                            channel,
+                            records[inner_body + _MESSAGE_FIXED_LENGTH : inner_body + inner_length],
+                        )
+                    )
             else:
                 handle(inner_opcode, records[inner_body : inner_body + inner_length])
             inner = inner_body + inner_length
@@ -723,10 +783,18 @@ def read_mcap_columns(path: Path, *, salvage: bool = False) -> RawColumns:
                 resume = next_mcap_chunk(data, offset + 1)
                 next_start = math.inf
                 if resume is not None:
-                    next_start = _CHUNK_HEADER.unpack_from(data, resume + _RECORD_HEADER.size)[0] / 1e9
+                    next_start = (
+                        _CHUNK_HEADER.unpack_from(data, resume + _RECORD_HEADER.size)[0] / 1e9
+                    )
                 within = (last_chunk_end, next_start)
                 damaged.append(
-                    DamagedPart(offset, "record", "its header is damaged", time_within=within, to_end=resume is None)
+                    DamagedPart(
+                        offset,
+                        "record",
+                        "its header is damaged",
+                        time_within=within,
+                        to_end=resume is None,
+                    )
                 )
                 if resume is not None:
                     offset = resume
@@ -740,7 +808,9 @@ def read_mcap_columns(path: Path, *, salvage: bool = False) -> RawColumns:
         try:
             if opcode == Opcode.CHUNK:
                 if length >= _CHUNK_HEADER.size:
-                    last_chunk_end = max(last_chunk_end, _CHUNK_HEADER.unpack_from(body, 0)[1] / 1e9)
+                    last_chunk_end = max(
+                        last_chunk_end, _CHUNK_HEADER.unpack_from(body, 0)[1] / 1e9
+                    )
                 handle_chunk(record_offset, body)
             elif opcode == Opcode.MESSAGE:
                 (channel_id,) = struct.unpack_from("<H", body, 0)
@@ -755,11 +825,17 @@ def read_mcap_columns(path: Path, *, salvage: bool = False) -> RawColumns:
             what = "chunk" if opcode == Opcode.CHUNK else "record"
             start_time = end_time = None
             if opcode == Opcode.CHUNK and length >= _CHUNK_HEADER.size:
-                start_time, end_time = (value / 1e9 for value in _CHUNK_HEADER.unpack_from(body, 0)[:2])
-            damaged.append(DamagedPart(record_offset, what, _damage_text(error), start_time, end_time))
+                start_time, end_time = (
+                    value / 1e9 for value in _CHUNK_HEADER.unpack_from(body, 0)[:2]
+                )
+            damaged.append(
+                DamagedPart(record_offset, what, _damage_text(error), start_time, end_time)
+            )
 
     if not _is_our_mcap(schemas, channels, metadata, library):
-        raise foreign_file_error(path, "topics", sorted({channel.topic for channel in channels.values()}))
+        raise foreign_file_error(
+            path, "topics", sorted({channel.topic for channel in channels.values()})
+        )
     per_series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     time_parts: tuple[np.ndarray, np.ndarray] | None = None
     for channel in channels.values():
@@ -826,7 +902,9 @@ def _chunk_records(chunk_offset: int, body: memoryview, decompressor: Any) -> me
     compressed = body[position : position + records_length]
     if compression == "zstd":
         try:
-            records = memoryview(decompressor.decompress(compressed, max_output_size=uncompressed_size))
+            records = memoryview(
+                decompressor.decompress(compressed, max_output_size=uncompressed_size)
+            )
         except zstandard.ZstdError as error:  # a damaged frame, or its checksum fails
             raise ValueError(f"chunk at byte {chunk_offset} is damaged: {error}") from None
     elif compression == "":
@@ -857,7 +935,9 @@ def _is_our_mcap(
     """Whether what was read is one of our logs (see :mod:`logging_tools.episode`)."""
     if EPISODE_METADATA in metadata:
         return True
-    if any(schemas.get(channel.schema_id, ("",))[0] == SCHEMA_NAME for channel in channels.values()):
+    if any(
+        schemas.get(channel.schema_id, ("",))[0] == SCHEMA_NAME for channel in channels.values()
+    ):
         return True
     return not channels and LIBRARY in library
 
@@ -883,7 +963,12 @@ def _decode_series(
     if len(lengths) == 1:
         length = lengths.pop()
         rows = np.concatenate(
-            [block if isinstance(block, np.ndarray) else np.frombuffer(block, np.uint8).reshape(1, -1) for block in blocks]
+            [
+                block
+                if isinstance(block, np.ndarray)
+                else np.frombuffer(block, np.uint8).reshape(1, -1)
+                for block in blocks
+            ]
         )
         decoded = _decode_fixed_layout(np.ascontiguousarray(rows), length)
         if decoded is not None:
@@ -903,10 +988,16 @@ def _decode_series(
         values.append(list(message.values))
     width = len(values[0])
     count = len(payloads)
-    return np.asarray(steps, np.int64), np.asarray(times, np.float64), np.asarray(values, np.float64).reshape(count, width)
+    return (
+        np.asarray(steps, np.int64),
+        np.asarray(times, np.float64),
+        np.asarray(values, np.float64).reshape(count, width),
+    )
 
 
-def _decode_fixed_layout(rows: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _decode_fixed_layout(
+    rows: np.ndarray, length: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Decode payloads of shape (m, length) written by :class:`McapEpisodeWriter`, else None."""
     count = len(rows)
     if length < 18:
@@ -922,7 +1013,12 @@ def _decode_fixed_layout(rows: np.ndarray, length: int) -> tuple[np.ndarray, np.
                 break
         else:
             return None
-    fields: list[tuple[str, Any]] = [("key_t", "u1"), ("t", "<f8"), ("key_step", "u1"), ("step", "<u8")]
+    fields: list[tuple[str, Any]] = [
+        ("key_t", "u1"),
+        ("t", "<f8"),
+        ("key_step", "u1"),
+        ("step", "<u8"),
+    ]
     if width:
         fields += [("prefix", "u1", (len(prefix),)), ("values", "<f8", (width,))]
     decoded = rows.view(np.dtype(fields)).reshape(count)
@@ -931,7 +1027,11 @@ def _decode_fixed_layout(rows: np.ndarray, length: int) -> tuple[np.ndarray, np.
     if width and not (decoded["prefix"] == np.frombuffer(prefix, np.uint8)).all():
         return None
     values = decoded["values"].reshape(count, width) if width else np.zeros((count, 0))
-    return decoded["step"].astype(np.int64), decoded["t"].astype(np.float64), values.astype(np.float64)
+    return (
+        decoded["step"].astype(np.int64),
+        decoded["t"].astype(np.float64),
+        values.astype(np.float64),
+    )
 
 
 def _message_class(schema_data: bytes) -> Any:

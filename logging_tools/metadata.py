@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 
 #: Distributions whose versions go into every episode's metadata.
-VERSIONED_PACKAGES = ("delay-id", "gymnasium", "numpy", "rerun-sdk", "mcap", "zstandard", "protobuf")
+VERSIONED_PACKAGES = (
+    "delay-id",
+    "gymnasium",
+    "numpy",
+    "rerun-sdk",
+    "mcap",
+    "zstandard",
+    "protobuf",
+)
 
 
 def json_safe(value: Any, *, depth: int = 0) -> Any:
@@ -129,7 +137,9 @@ def unknown_names(env: Any, env_metadata: Mapping[str, Any]) -> list[str] | None
         return None
 
 
-def estimator_record(estimator: Any, estimator_params: Mapping[str, Any] | None) -> tuple[str | None, dict[str, Any]]:
+def estimator_record(
+    estimator: Any, estimator_params: Mapping[str, Any] | None
+) -> tuple[str | None, dict[str, Any]]:
     """The estimator's name and parameters.
 
     Parameters
@@ -210,7 +220,11 @@ def base_metadata(
     env_id, env_kwargs = spec_record(env)
     scenario_source = env_metadata.get("scenario_source")
     scenario_argument = env_kwargs.get("scenario")
-    if not scenario_source and isinstance(scenario_argument, str) and scenario_argument.endswith(".toml"):
+    if (
+        not scenario_source
+        and isinstance(scenario_argument, str)
+        and scenario_argument.endswith(".toml")
+    ):
         try:
             scenario_source = Path(scenario_argument).read_text()
         except OSError:

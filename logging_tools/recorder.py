@@ -119,7 +119,9 @@ class EpisodeRecorder:
                 if file_format not in handed_over:
                     os.close(descriptor)
                 path.unlink(missing_ok=True)
-            raise LoggingError(f"cannot open episode files {self.stem} in {directory}: {error}") from error
+            raise LoggingError(
+                f"cannot open episode files {self.stem} in {directory}: {error}"
+            ) from error
 
     @property
     def begun(self) -> bool:
@@ -137,7 +139,12 @@ class EpisodeRecorder:
         self._call("begin", layout, meta)
 
     def write_block(
-        self, time: np.ndarray, steps: np.ndarray, columns: Sequence[tuple[str, np.ndarray]], *, wait: bool = True
+        self,
+        time: np.ndarray,
+        steps: np.ndarray,
+        columns: Sequence[tuple[str, np.ndarray]],
+        *,
+        wait: bool = True,
     ) -> None:
         """Write ``k`` steps to every file; when this returns they are in the files.
 

@@ -100,7 +100,9 @@ class _DurationColumn:
     def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
         self._timeline = timeline
         values = np.ascontiguousarray(nanoseconds, dtype=np.int64)
-        self._times = pa.Array.from_buffers(pa.duration("ns"), len(values), [None, pa.py_buffer(values)])
+        self._times = pa.Array.from_buffers(
+            pa.duration("ns"), len(values), [None, pa.py_buffer(values)]
+        )
 
     def timeline_name(self) -> str:
         return self._timeline
@@ -155,7 +157,14 @@ class _LoggedMessages:
     def __init__(self) -> None:
         self.messages: list[tuple[str, dict[Any, pa.Array], bool]] = []
 
-    def log(self, entity_path: str, entity: Any, *extra: Any, static: bool = False, strict: bool | None = None) -> None:
+    def log(
+        self,
+        entity_path: str,
+        entity: Any,
+        *extra: Any,
+        static: bool = False,
+        strict: bool | None = None,
+    ) -> None:
         if not isinstance(entity_path, str):
             raise TypeError(f"entity path {entity_path!r} is not a string")
         components: dict[Any, pa.Array] = {}
@@ -171,7 +180,9 @@ class _LoggedMessages:
         """Log every kept message to ``stream``."""
         native = stream.to_native()
         for entity_path, components, static in self.messages:
-            rr.bindings.log_arrow_msg(entity_path, components=components, static_=static, recording=native)
+            rr.bindings.log_arrow_msg(
+                entity_path, components=components, static_=static, recording=native
+            )
 
 
 class _CachedBlueprint:
@@ -195,7 +206,10 @@ class _CachedBlueprint:
         blueprint.to_blueprint()._log_to_stream(self._messages)
         self._stream = RecordingStream._from_native(
             rr.bindings.new_blueprint(
-                application_id=APPLICATION_ID, make_default=False, make_thread_default=False, default_enabled=True
+                application_id=APPLICATION_ID,
+                make_default=False,
+                make_thread_default=False,
+                default_enabled=True,
             )
         )
         self._lock = threading.Lock()
@@ -245,7 +259,9 @@ def _cached_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> 
     return cached
 
 
-def _send_blueprint(recording: rr.RecordingStream, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
+def _send_blueprint(
+    recording: rr.RecordingStream, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]
+) -> None:
     """Send the default blueprint of ``layout`` to ``recording`` (see :class:`_CachedBlueprint`).
 
     On a rerun version without the bindings used here, falls back to the public call.
@@ -269,7 +285,11 @@ def _series_lines(layout: tuple[SeriesSpec, ...]) -> _LoggedMessages:
             colors = [TRUTH_COLOR] * spec.width
         else:
             colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
-        messages.log(entity_path(spec.name), rr.SeriesLines(names=list(spec.labels), colors=colors), static=True)
+        messages.log(
+            entity_path(spec.name),
+            rr.SeriesLines(names=list(spec.labels), colors=colors),
+            static=True,
+        )
     return messages
 
 
@@ -278,7 +298,11 @@ def _meta_descriptors() -> tuple[Any, Any, Any]:
     """Rerun's descriptors of the metadata's components: the ``TextDocument``'s text and media
     type, and the ``AnyValues`` JSON (:data:`META_COMPONENT`)."""
     messages = _LoggedMessages()
-    messages.log(META_ENTITY, rr.TextDocument("-", media_type=rr.MediaType.MARKDOWN), rr.AnyValues(**{META_COMPONENT: "{}"}))
+    messages.log(
+        META_ENTITY,
+        rr.TextDocument("-", media_type=rr.MediaType.MARKDOWN),
+        rr.AnyValues(**{META_COMPONENT: "{}"}),
+    )
     by_name = {descriptor.component: descriptor for descriptor in messages.messages[0][1]}
     return by_name["TextDocument:text"], by_name["TextDocument:media_type"], by_name[META_COMPONENT]
 
@@ -374,7 +398,9 @@ class RrdEpisodeWriter:
             episode_json: pa.array([json.dumps(meta, sort_keys=True)], pa.utf8()),
         }
         # What log(TextDocument(...), AnyValues(...)) sends, without the archetypes' conversions.
-        rr.bindings.log_arrow_msg(META_ENTITY, components=components, static_=True, recording=self._recording.to_native())
+        rr.bindings.log_arrow_msg(
+            META_ENTITY, components=components, static_=True, recording=self._recording.to_native()
+        )
 
     def write_block(
         self,
@@ -406,7 +432,10 @@ class RrdEpisodeWriter:
         sim_time = _DurationColumn(SIM_TIME_TIMELINE, nanoseconds)
         step = rr.TimeColumn(STEP_TIMELINE, sequence=steps)
         indexes = [sim_time, step]
-        timelines = {SIM_TIME_TIMELINE: sim_time.as_arrow_array(), STEP_TIMELINE: step.as_arrow_array()}
+        timelines = {
+            SIM_TIME_TIMELINE: sim_time.as_arrow_array(),
+            STEP_TIMELINE: step.as_arrow_array(),
+        }
         series = [(TIME_SERIES, time.reshape(-1, 1))] if self._send_time else []
         series += columns
         native = self._recording.to_native()
@@ -414,9 +443,13 @@ class RrdEpisodeWriter:
             if values.size <= _MAX_DIRECT_COLUMN_VALUES:
                 # What send_columns(Scalars.columns(...)) sends, without its per-call conversions.
                 components = {_scalars_descriptor(): _scalars_column(values)}
-                rr.bindings.send_arrow_chunk(entity_path(name), timelines=timelines, components=components, recording=native)
+                rr.bindings.send_arrow_chunk(
+                    entity_path(name), timelines=timelines, components=components, recording=native
+                )
             else:
-                self._recording.send_columns(entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+                self._recording.send_columns(
+                    entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values)
+                )
 
     def wait(self) -> None:
         """Block until everything sent so far is written to the file.
@@ -523,19 +556,41 @@ def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rr
 def metadata_markdown(meta: Mapping[str, Any]) -> str:
     """The metadata as a markdown document for the viewer's text view."""
     lines = [f"# {meta.get('name', 'episode')}", ""]
-    summary_keys = ("env_id", "scenario", "estimator", "seed", "episode_index", "env_index", "time_source", "dt")
+    summary_keys = (
+        "env_id",
+        "scenario",
+        "estimator",
+        "seed",
+        "episode_index",
+        "env_index",
+        "time_source",
+        "dt",
+    )
     lines += ["| key | value |", "|---|---|"]
     lines += [f"| {key} | {meta[key]} |" for key in summary_keys if meta.get(key) is not None]
     end = meta.get("end")
     if end:
-        lines += [f"| {key} | {value} |" for key, value in end.items() if not isinstance(value, (dict, list))]
+        lines += [
+            f"| {key} | {value} |"
+            for key, value in end.items()
+            if not isinstance(value, (dict, list))
+        ]
     for title, key in (("Estimator parameters", "estimator_params"), ("Env kwargs", "env_kwargs")):
         if meta.get(key):
-            lines += ["", f"## {title}", "", "```json", json.dumps(meta[key], indent=2, sort_keys=True), "```"]
+            lines += [
+                "",
+                f"## {title}",
+                "",
+                "```json",
+                json.dumps(meta[key], indent=2, sort_keys=True),
+                "```",
+            ]
     if meta.get("scenario_source"):
         lines += ["", "## Scenario", "", "```toml", str(meta["scenario_source"]).rstrip(), "```"]
     if meta.get("versions"):
-        lines += ["", "## Versions", ""] + [f"- {name}: {version}" for name, version in meta["versions"].items()]
+        lines += ["", "## Versions", ""] + [
+            f"- {name}: {version}" for name, version in meta["versions"].items()
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -581,7 +636,10 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
                 for name in names[1:]:
                     for row_id, value in zip(row_ids, batch.column(name).to_pylist()):
                         if value and (name not in mcap_metadata or row_id > mcap_metadata[name][0]):
-                            mcap_metadata[name] = (row_id, {pair["first"]: pair["second"] for pair in value[0]})
+                            mcap_metadata[name] = (
+                                row_id,
+                                {pair["first"]: pair["second"] for pair in value[0]},
+                            )
             elif not entity.startswith("/__") and not _is_series_styling(names):
                 foreign_entities.add(entity)
             continue
@@ -596,7 +654,9 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
             messages = batch.column(CONVERTED_MCAP_COMPONENT).flatten()
             steps = messages.field("step").to_numpy(zero_copy_only=False).astype(np.int64)
             times = messages.field("t").to_numpy(zero_copy_only=False).astype(np.float64)
-            flat = messages.field("values").flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+            flat = (
+                messages.field("values").flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+            )
             width = flat.size // max(len(steps), 1) if len(steps) else 0
             per_series.setdefault(series_name, []).append((steps, flat.reshape(len(steps), width)))
             converted_time.append((steps, times.reshape(-1, 1)))
@@ -607,7 +667,9 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
         if not salvage:
             application_id = _application_id(path, readable_length)
         if foreign_entities or application_id != APPLICATION_ID:
-            raise foreign_file_error(path, "entities", sorted(foreign_entities | {"/" + name for name in per_series}))
+            raise foreign_file_error(
+                path, "entities", sorted(foreign_entities | {"/" + name for name in per_series})
+            )
     if converted_time:
         per_series[TIME_SERIES] = converted_time
     merged = {
@@ -619,12 +681,16 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
         gap = series_gap({name: steps for name, (steps, _) in merged.items()})
         if gap is not None:
             name, first, last = gap
-            raise ValueError(f"/{name} lacks steps {first}-{last} that other series have (a damaged message)")
+            raise ValueError(
+                f"/{name} lacks steps {first}-{last} that other series have (a damaged message)"
+            )
     meta: dict[str, Any] = {}
     if latest_meta is not None:
         meta = json.loads(latest_meta[1])
     else:
-        meta = meta_from_metadata_records({name: record for name, (_, record) in mcap_metadata.items()})
+        meta = meta_from_metadata_records(
+            {name: record for name, (_, record) in mcap_metadata.items()}
+        )
     time_name = TIME_SERIES if TIME_SERIES in merged else "obs/t"
     step_times = None
     if salvage and time_name in merged:
@@ -635,7 +701,13 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
         time_values = values["obs/t"]
     time = time_values[:, 0].copy() if time_values is not None else steps.astype(np.float64)
     return RawColumns(
-        steps=steps, time=time, values=values, meta=meta, complete=complete, damaged=damaged, step_times=step_times
+        steps=steps,
+        time=time,
+        values=values,
+        meta=meta,
+        complete=complete,
+        damaged=damaged,
+        step_times=step_times,
     )
 
 
@@ -646,7 +718,9 @@ def _without_file_name() -> Iterator[None]:
         yield
     except RuntimeError as error:
         text = str(error)
-        raise RuntimeError(text.split(": ", 1)[1] if text.startswith("Failed to read RRD file at ") else text) from None
+        raise RuntimeError(
+            text.split(": ", 1)[1] if text.startswith("Failed to read RRD file at ") else text
+        ) from None
 
 
 def _is_series_styling(component_names: Sequence[str]) -> bool:
@@ -711,7 +785,9 @@ def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ..
     header = data[:_RRD_FILE_HEADER_LENGTH]
     # Every message needs the store infos (kind 1) before it to be read alone.
     store_infos = b"".join(
-        data[offset : offset + _RRD_MESSAGE_HEADER.size + length] for offset, kind, length in messages if kind == 1
+        data[offset : offset + _RRD_MESSAGE_HEADER.size + length]
+        for offset, kind, length in messages
+        if kind == 1
     )
     with tempfile.TemporaryDirectory() as directory:
         part_path = Path(directory) / "part.rrd"
@@ -722,7 +798,10 @@ def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ..
                 warnings.simplefilter("ignore")  # "RRD file has no footer"
                 return list(RrdReader(part_path).stream())
 
-        whole = b"".join(data[offset : offset + _RRD_MESSAGE_HEADER.size + length] for offset, _, length in messages)
+        whole = b"".join(
+            data[offset : offset + _RRD_MESSAGE_HEADER.size + length]
+            for offset, _, length in messages
+        )
         part_path.write_bytes(header + store_infos)
         application_id = _application_id(part_path)  # read alone, as the messages will be
         try:
@@ -732,13 +811,17 @@ def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ..
         if chunks is not None and not damaged and _series_agree(chunks):
             return chunks, complete, (), application_id
         chunks = []
-        readable: list[tuple[int, tuple[int, int]]] = []  # (offset, first and last step) of data messages
+        readable: list[
+            tuple[int, tuple[int, int]]
+        ] = []  # (offset, first and last step) of data messages
         unreadable: list[tuple[int, str]] = []
         for offset, kind, length in messages:
             if kind == 1:
                 continue
             try:
-                found = read(store_infos + data[offset : offset + _RRD_MESSAGE_HEADER.size + length])
+                found = read(
+                    store_infos + data[offset : offset + _RRD_MESSAGE_HEADER.size + length]
+                )
             except (RuntimeError, ValueError) as error:
                 unreadable.append((offset, str(error).split(": ", 1)[-1]))
                 continue
@@ -755,7 +838,10 @@ def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ..
         return (before[-1][0] if before else 1, after[0][1] if after else 2**62)
 
     parts = [dataclasses.replace(part, steps_within=steps_within(part.offset)) for part in damaged]
-    parts += [DamagedPart(offset, "message", error, steps_within=steps_within(offset)) for offset, error in unreadable]
+    parts += [
+        DamagedPart(offset, "message", error, steps_within=steps_within(offset))
+        for offset, error in unreadable
+    ]
     return chunks, complete, tuple(sorted(parts, key=lambda part: part.offset)), application_id
 
 
@@ -838,9 +924,13 @@ def rerun_command() -> list[str]:
     return [sys.executable, "-m", "rerun"]
 
 
-def run_rerun(arguments: Sequence[str], *, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+def run_rerun(
+    arguments: Sequence[str], *, timeout: float = 120.0
+) -> subprocess.CompletedProcess[str]:
     """Run the bundled rerun CLI with ``arguments`` and capture its output."""
-    return subprocess.run([*rerun_command(), *arguments], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [*rerun_command(), *arguments], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def verify_rrd(*paths: Path) -> tuple[bool, str]:
@@ -850,9 +940,13 @@ def verify_rrd(*paths: Path) -> tuple[bool, str]:
     return result.returncode == 0, output.splitlines()[-1] if output else ""
 
 
-def convert_mcap_to_rrd_with_rerun(source: Path, destination: Path) -> subprocess.CompletedProcess[str]:
+def convert_mcap_to_rrd_with_rerun(
+    source: Path, destination: Path
+) -> subprocess.CompletedProcess[str]:
     """``rerun mcap convert SOURCE -o DESTINATION`` with a duration timeline (simulation time)."""
-    return run_rerun(["mcap", "convert", str(source), "-o", str(destination), "--timeline-type", "duration"])
+    return run_rerun(
+        ["mcap", "convert", str(source), "-o", str(destination), "--timeline-type", "duration"]
+    )
 
 
 def viewer_command(paths: Sequence[Path], *, web: bool) -> list[str]:

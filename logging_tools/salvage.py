@@ -95,10 +95,14 @@ def rrd_messages(data: bytes) -> tuple[list[tuple[int, int, int]], bool, tuple[D
         if kind not in _RRD_KINDS or end > limit:
             if footer is None:
                 if kind not in _RRD_KINDS:
-                    damaged.append(DamagedPart(offset, "message", "its header is damaged", to_end=True))
+                    damaged.append(
+                        DamagedPart(offset, "message", "its header is damaged", to_end=True)
+                    )
                 break
             resume = _next_rrd_message(data, offset + 1, footer)
-            damaged.append(DamagedPart(offset, "message", "its header is damaged", to_end=resume is None))
+            damaged.append(
+                DamagedPart(offset, "message", "its header is damaged", to_end=resume is None)
+            )
             if resume is None:
                 break
             offset = resume
@@ -197,14 +201,22 @@ class LostSteps:
 
     def describe(self) -> str:
         """``lost steps 4097-6928 (t = 4.097-6.928 s): damaged chunk at byte 123456``."""
-        steps = f"step {self.first}" if self.first == self.last else f"steps {self.first}-{self.last}"
+        steps = (
+            f"step {self.first}" if self.first == self.last else f"steps {self.first}-{self.last}"
+        )
         when = ""
         if self.start_time is not None and self.end_time is not None:
-            span = f"{self.start_time:g}" if self.first == self.last else f"{self.start_time:g}-{self.end_time:g}"
+            span = (
+                f"{self.start_time:g}"
+                if self.first == self.last
+                else f"{self.start_time:g}-{self.end_time:g}"
+            )
             when = f" (t = {span} s)"
         elif self.between is not None:
             bounds = [f"after t = {self.between[0]:g} s"] if math.isfinite(self.between[0]) else []
-            bounds += [f"before t = {self.between[1]:g} s"] if math.isfinite(self.between[1]) else []
+            bounds += (
+                [f"before t = {self.between[1]:g} s"] if math.isfinite(self.between[1]) else []
+            )
             when = f" ({', '.join(bounds)})" if bounds else ""
         where = ": " + ", ".join(_place(part) for part in self.parts) if self.parts else ""
         return f"lost {steps}{when}{where}"
@@ -241,11 +253,15 @@ def lost_steps(columns: RawColumns) -> tuple[tuple[LostSteps, ...], tuple[Damage
         before = known_times.get(first - 1, -math.inf)
         after = known_times.get(final + 1, math.inf)
         parts = tuple(
-            part for part in columns.damaged if _holds(part, first, final, before, after, final == last)
+            part
+            for part in columns.damaged
+            if _holds(part, first, final, before, after, final == last)
         )
         matched.update(parts)
         start_time, end_time = known_times.get(first), known_times.get(final)
-        timed = [part for part in parts if part.start_time is not None and part.end_time is not None]
+        timed = [
+            part for part in parts if part.start_time is not None and part.end_time is not None
+        ]
         if (start_time is None or end_time is None) and timed:
             start_time = min(part.start_time for part in timed)
             end_time = max(part.end_time for part in timed)
@@ -265,7 +281,9 @@ def declared_steps(columns: RawColumns) -> int | None:
     return total if isinstance(total, int) and not isinstance(total, bool) else None
 
 
-def _holds(part: DamagedPart, first: int, last: int, before: float, after: float, at_end: bool) -> bool:
+def _holds(
+    part: DamagedPart, first: int, last: int, before: float, after: float, at_end: bool
+) -> bool:
     """Whether ``part`` may have held steps ``first`` to ``last`` (times of their neighbours:
     ``before``, ``after``)."""
     if part.steps_within is not None:
@@ -281,7 +299,9 @@ class _Times:
     """Simulation time of a step, where it was read (``get(step, default)``, like a dict)."""
 
     def __init__(self, columns: RawColumns) -> None:
-        steps, times = columns.step_times if columns.step_times is not None else (columns.steps, columns.time)
+        steps, times = (
+            columns.step_times if columns.step_times is not None else (columns.steps, columns.time)
+        )
         self._steps, first = np.unique(np.asarray(steps, np.int64), return_index=True)
         self._times = np.asarray(times, np.float64)[first]
 
@@ -338,7 +358,11 @@ class Recovery(tuple):
     ) -> Recovery:
         recovery = super().__new__(cls, (destination, steps))
         recovery.destination, recovery.steps, recovery.source = destination, steps, source
-        recovery.total_steps, recovery.lost, recovery.other_damage = total_steps, tuple(lost), tuple(other_damage)
+        recovery.total_steps, recovery.lost, recovery.other_damage = (
+            total_steps,
+            tuple(lost),
+            tuple(other_damage),
+        )
         return recovery
 
     @property

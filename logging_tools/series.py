@@ -107,7 +107,9 @@ def default_labels(name: str, shape: tuple[int, ...]) -> tuple[str, ...]:
     return tuple(f"{base}[{','.join(str(i) for i in index)}]" for index in np.ndindex(*shape))
 
 
-def make_spec(name: str, value: Any, *, batched: bool, labels: tuple[str, ...] | None = None) -> SeriesSpec:
+def make_spec(
+    name: str, value: Any, *, batched: bool, labels: tuple[str, ...] | None = None
+) -> SeriesSpec:
     """Describe the series ``name`` from one step's value.
 
     Parameters

@@ -56,7 +56,15 @@ from .metadata import (
 )
 from .piped_file import in_copying_thread
 from .recorder import EpisodeRecorder, check_formats
-from .series import TIME_SERIES, SeriesSpec, info_items, is_numeric, layout_to_json, make_spec, observation_items
+from .series import (
+    TIME_SERIES,
+    SeriesSpec,
+    info_items,
+    is_numeric,
+    layout_to_json,
+    make_spec,
+    observation_items,
+)
 
 #: Default number of steps buffered between two writes.
 DEFAULT_FLUSH_EVERY = 4096
@@ -87,7 +95,9 @@ def _close_garbage_collected(episodes: _OpenEpisodes) -> None:
     if in_copying_thread():
         # A collection inside the thread that copies an .rrd into its file: finishing a file
         # here could wait for that very thread.
-        threading.Thread(target=episodes.close_all, args=("garbage collected",), daemon=True).start()
+        threading.Thread(
+            target=episodes.close_all, args=("garbage collected",), daemon=True
+        ).start()
     else:
         episodes.close_all("garbage collected")
 
@@ -106,7 +116,9 @@ def _check_flush_every(flush_every: Any) -> int:
         or not isinstance(flush_every, (int, np.integer))
         or not 1 <= flush_every <= MAX_FLUSH_EVERY
     ):
-        raise LoggingError(f"flush_every must be an integer from 1 to {MAX_FLUSH_EVERY}, got {flush_every!r}")
+        raise LoggingError(
+            f"flush_every must be an integer from 1 to {MAX_FLUSH_EVERY}, got {flush_every!r}"
+        )
     return int(flush_every)
 
 
@@ -200,7 +212,9 @@ def shared_base_offsets(arrays: Sequence[Any]) -> tuple[np.ndarray, list[int]] |
             or not array.flags.c_contiguous
         ):
             return None
-        offset, remainder = divmod(array.__array_interface__["data"][0] - base_address, base.itemsize)
+        offset, remainder = divmod(
+            array.__array_interface__["data"][0] - base_address, base.itemsize
+        )
         if remainder or offset < 0 or offset + array.size > base.size:
             return None
         offsets.append(offset)
@@ -227,7 +241,11 @@ def declares_row_views(env: gym.Env) -> bool:
 
 
 def _views_of(
-    base: np.ndarray, observation: Mapping[str, Any], keys: Sequence[str], info: Mapping[str, Any], info_keys: Sequence[str]
+    base: np.ndarray,
+    observation: Mapping[str, Any],
+    keys: Sequence[str],
+    info: Mapping[str, Any],
+    info_keys: Sequence[str],
 ) -> bool:
     """Whether ``observation[key]`` for each of ``keys`` and ``info[key]`` for each of
     ``info_keys`` are views of ``base`` (raises on a missing key or a value without ``.base``)."""
@@ -253,7 +271,12 @@ class _Episode:
         self.first_row = 0  # vector envs: this sub-env's first buffered row
 
     def write(
-        self, time: np.ndarray, columns: list[tuple[str, np.ndarray]], reward: np.ndarray, *, wait: bool = True
+        self,
+        time: np.ndarray,
+        columns: list[tuple[str, np.ndarray]],
+        reward: np.ndarray,
+        *,
+        wait: bool = True,
     ) -> None:
         count = len(time)
         if count == 0:
@@ -384,7 +407,12 @@ class _LoggerCore:
         self._finalizer.atexit = False  # _close_at_exit handles the exit, before rerun shuts down
 
     def _episode_meta(
-        self, env: Any, env_metadata: Mapping[str, Any], episode_index: int, env_index: int | None, seed: Any
+        self,
+        env: Any,
+        env_metadata: Mapping[str, Any],
+        episode_index: int,
+        env_index: int | None,
+        seed: Any,
     ) -> tuple[str, dict[str, Any]]:
         name = self._name_override or env_name(env, env_metadata)
         stem = episode_stem(name, self.estimator_name, seed, episode_index, env_index)
@@ -434,18 +462,24 @@ class _LoggerCore:
         batch = (open_episodes.num_envs,) if batched else ()
         items = observation_items(observation)
         specs = [make_spec(name, value, batched=batched) for name, value in items]
-        specs.append(make_spec("action", action, batched=batched, labels=_series_labels("action", unknowns)))
+        specs.append(
+            make_spec("action", action, batched=batched, labels=_series_labels("action", unknowns))
+        )
         specs.append(make_spec("reward", reward, batched=batched))
         self._info_keys = []
         for name, value in info_items(info):
-            specs.append(make_spec(name, value, batched=batched, labels=_series_labels(name, unknowns)))
+            specs.append(
+                make_spec(name, value, batched=batched, labels=_series_labels(name, unknowns))
+            )
             self._info_keys.append(name[len("info/") :])
         open_episodes.buffers = [_SeriesBuffer(spec, self.flush_every, batch) for spec in specs]
         open_episodes.layout = (_TIME_SPEC, *specs)
         names = [spec.name for spec in specs]
         open_episodes.reward_index = names.index("reward")
         time_spec = specs[names.index("obs/t")] if "obs/t" in names else None
-        open_episodes.time_index = names.index("obs/t") if time_spec is not None and time_spec.width >= 1 else None
+        open_episodes.time_index = (
+            names.index("obs/t") if time_spec is not None and time_spec.width >= 1 else None
+        )
         buffers = open_episodes.buffers
         self._observation_is_dict = isinstance(observation, Mapping)
         self._observation_targets = [
@@ -454,7 +488,9 @@ class _LoggerCore:
         ]
         self._action_buffer = buffers[len(items)]
         self._reward_buffer = buffers[len(items) + 1]
-        self._info_targets = [(buffers[len(items) + 2 + index], key) for index, key in enumerate(self._info_keys)]
+        self._info_targets = [
+            (buffers[len(items) + 2 + index], key) for index, key in enumerate(self._info_keys)
+        ]
 
     def _time_source(self) -> str:
         if self._open.time_index is not None:
@@ -466,7 +502,10 @@ class _LoggerCore:
         meta["time_source"] = self._time_source()
         meta["series"] = layout_to_json(self._open.layout)
         meta["initial_observation"] = json_safe(
-            {name[len("obs/") :] if name != "obs" else "obs": value for name, value in observation_items(initial_observation)}
+            {
+                name[len("obs/") :] if name != "obs" else "obs": value
+                for name, value in observation_items(initial_observation)
+            }
         )
         episode.recorder.begin(self._open.layout, meta)
 
@@ -581,7 +620,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         name: str | None = None,
     ) -> None:
         gym.Wrapper.__init__(self, env)
-        self._setup(env, log_dir, formats, estimator, estimator_params, flush_every, overwrite, name, None)
+        self._setup(
+            env, log_dir, formats, estimator, estimator_params, flush_every, overwrite, name, None
+        )
         self._episode_count = 0
         self._initial_observation: Any = None
         self._unknowns: list[str] | None = None
@@ -594,7 +635,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._hot_row_plan: tuple | None = None
         self._uses_shared_row = False  # whether steps may take the shared-row fast path
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         """Finish the open episode (if any), reset the env and open the next episode's files."""
         self._open.close_all("reset")
         observation, info = self.env.reset(seed=seed, options=options)
@@ -603,7 +646,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         env_metadata = env_log_metadata(self.env)
         if not isinstance(env_metadata, Mapping):
             env_metadata = env_metadata[0] if env_metadata else {}
-        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_count, None, self._seed)
+        stem, meta = self._episode_meta(
+            self.env, env_metadata, self._episode_count, None, self._seed
+        )
         self._open.dt = meta["dt"]
         self._unknowns = unknown_names(self.env, env_metadata)
         self._episode_count += 1
@@ -661,7 +706,11 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         return result
 
     def _step_general(
-        self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]], *, row_checked: bool = False
+        self,
+        action: Any,
+        result: tuple[Any, Any, bool, bool, dict[str, Any]],
+        *,
+        row_checked: bool = False,
     ) -> tuple:
         """Buffer a step that :meth:`step`'s fast path does not take: one view assignment per
         array (see _SeriesBuffer), or the shared row when the step has scalars to log too.
@@ -717,7 +766,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             self._after_step(row, terminated, truncated, info)
         return result
 
-    def _first_step(self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]]) -> tuple:
+    def _first_step(
+        self, action: Any, result: tuple[Any, Any, bool, bool, dict[str, Any]]
+    ) -> tuple:
         """A step outside an episode (passed through) or the first of one (starts the files)."""
         if self._open.episodes[0] is None:
             return result
@@ -735,7 +786,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             self._after_step(1, terminated, truncated, info)
         return result
 
-    def _copy_scalars(self, row: int, observation: Any, action: Any, info: Mapping[str, Any]) -> None:
+    def _copy_scalars(
+        self, row: int, observation: Any, action: Any, info: Mapping[str, Any]
+    ) -> None:
         """The step's values that are not arrays of a Dict observation (rare: scalars, plain arrays)."""
         if self._observation_is_dict:
             for values, key in self._observation_scalars:
@@ -755,7 +808,9 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         self._open.close_all("exception in logger")
         raise LoggingError(f"step {steps + row + 1} of {name} cannot be logged: {error}") from error
 
-    def _after_step(self, row: int, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
+    def _after_step(
+        self, row: int, terminated: bool, truncated: bool, info: Mapping[str, Any]
+    ) -> None:
         """Write a full buffer; finish the episode at its end."""
         open_episodes = self._open
         episode = open_episodes.episodes[0]
@@ -764,12 +819,18 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             episode.first_row = 0
             open_episodes.row = 0
         if terminated or truncated:
-            episode.final_info = json_safe({key: value for key, value in info.items() if is_numeric(value)})
+            episode.final_info = json_safe(
+                {key: value for key, value in info.items() if is_numeric(value)}
+            )
             self._plan = self._row_plan = None
-            open_episodes.finish(None, "episode end", terminated=bool(terminated), truncated=bool(truncated))
+            open_episodes.finish(
+                None, "episode end", terminated=bool(terminated), truncated=bool(truncated)
+            )
             open_episodes.row = 0
 
-    def _begin_single(self, observation: Any, action: Any, reward: Any, info: Mapping[str, Any]) -> None:
+    def _begin_single(
+        self, observation: Any, action: Any, reward: Any, info: Mapping[str, Any]
+    ) -> None:
         """First step of an episode: describe the series (first episode only), start the files."""
         if self._open.layout is None:
             self._build_buffers(observation, action, reward, info, self._unknowns, batched=False)
@@ -778,11 +839,17 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
             targets = self._observation_targets
             dict_rows = [(buffer.rows, key) for buffer, key in targets if not buffer.scalar]
             self._observation_rows = dict_rows if self._observation_is_dict else []
-            self._observation_scalars = [(buffer.values, key) for buffer, key in targets if buffer.scalar]
+            self._observation_scalars = [
+                (buffer.values, key) for buffer, key in targets if buffer.scalar
+            ]
             # A scalar action goes through _copy_scalars; its stand-in row list drops assignments.
             action_rows = _ScalarRows() if self._action_buffer.scalar else self._action_buffer.rows
-            info_rows = [(buffer.rows, key) for buffer, key in self._info_targets if not buffer.scalar]
-            self._info_scalars = [(buffer.values, key) for buffer, key in self._info_targets if buffer.scalar]
+            info_rows = [
+                (buffer.rows, key) for buffer, key in self._info_targets if not buffer.scalar
+            ]
+            self._info_scalars = [
+                (buffer.values, key) for buffer, key in self._info_targets if buffer.scalar
+            ]
             has_scalars = bool(
                 self._observation_scalars
                 or not self._observation_is_dict
@@ -845,17 +912,27 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
         """
         if not self._observation_is_dict:
             return (None,) * 6
-        targets = [(buffer, observation[key], key) for buffer, key in self._observation_targets if not buffer.scalar]
+        targets = [
+            (buffer, observation[key], key)
+            for buffer, key in self._observation_targets
+            if not buffer.scalar
+        ]
         observation_count = len(targets)
-        targets += [(buffer, info[key], key) for buffer, key in self._info_targets if not buffer.scalar]
-        found = shared_base_offsets([array for _, array, _ in targets]) if observation_count else None
+        targets += [
+            (buffer, info[key], key) for buffer, key in self._info_targets if not buffer.scalar
+        ]
+        found = (
+            shared_base_offsets([array for _, array, _ in targets]) if observation_count else None
+        )
         if found is None:
             return (None,) * 6
         base, offsets = found
         storage = np.full((self.flush_every, *base.shape), np.nan)
         flat = storage.reshape(self.flush_every, base.size)
         for (buffer, array, _), offset in zip(targets, offsets):
-            buffer.use_storage(flat[:, offset : offset + array.size].reshape(self.flush_every, *array.shape))
+            buffer.use_storage(
+                flat[:, offset : offset + array.size].reshape(self.flush_every, *array.shape)
+            )
         keys = [key for _, _, key in targets]
         declared = declares_row_views(self.env)
         return (
@@ -876,8 +953,12 @@ class EpisodeLogger(gym.Wrapper, _LoggerCore):
 
 
 def _autoreset_mode_is_next_step(venv: Any) -> bool:
-    mode = (getattr(venv, "metadata", None) or {}).get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
-    return mode == gym.vector.AutoresetMode.NEXT_STEP or str(getattr(mode, "value", mode)).lower() in ("next_step", "nextstep")
+    mode = (getattr(venv, "metadata", None) or {}).get(
+        "autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP
+    )
+    return mode == gym.vector.AutoresetMode.NEXT_STEP or str(
+        getattr(mode, "value", mode)
+    ).lower() in ("next_step", "nextstep")
 
 
 class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
@@ -923,9 +1004,21 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
     ) -> None:
         if not _autoreset_mode_is_next_step(venv):
             mode = venv.metadata.get("autoreset_mode")
-            raise LoggingError(f"VectorEpisodeLogger needs the NEXT_STEP autoreset mode, the env has {mode!r}")
+            raise LoggingError(
+                f"VectorEpisodeLogger needs the NEXT_STEP autoreset mode, the env has {mode!r}"
+            )
         gym.vector.VectorWrapper.__init__(self, venv)
-        self._setup(venv, log_dir, formats, estimator, estimator_params, flush_every, overwrite, name, venv.num_envs)
+        self._setup(
+            venv,
+            log_dir,
+            formats,
+            estimator,
+            estimator_params,
+            flush_every,
+            overwrite,
+            name,
+            venv.num_envs,
+        )
         self._episode_counts = [0] * venv.num_envs
         self._resetting = np.zeros(venv.num_envs, bool)
         self._any_resetting = False
@@ -940,8 +1033,14 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
 
     def _open_sub_episode(self, env_index: int, initial_observation: Any) -> None:
         env_metadata = self._sub_metadata(env_index)
-        seed = self._seed[env_index] if isinstance(self._seed, (list, tuple, np.ndarray)) else self._seed
-        stem, meta = self._episode_meta(self.env, env_metadata, self._episode_counts[env_index], env_index, seed)
+        seed = (
+            self._seed[env_index]
+            if isinstance(self._seed, (list, tuple, np.ndarray))
+            else self._seed
+        )
+        stem, meta = self._episode_meta(
+            self.env, env_metadata, self._episode_counts[env_index], env_index, seed
+        )
         self._open.dt = meta["dt"]
         self._unknowns = unknown_names(self.env, env_metadata)
         self._episode_counts[env_index] += 1
@@ -979,7 +1078,9 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
         row = open_episodes.row
         try:
             if open_episodes.layout is None:
-                self._build_buffers(observations, actions, rewards, infos, self._unknowns, batched=True)
+                self._build_buffers(
+                    observations, actions, rewards, infos, self._unknowns, batched=True
+                )
                 for env_index, initial in self._pending_initial.items():
                     episode = open_episodes.episodes[env_index]
                     if episode is not None:
@@ -1002,7 +1103,9 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
         if self._any_resetting:
             # This step reset those sub-envs: its row is their new episode's initial observation.
             for env_index in np.flatnonzero(self._resetting):
-                self._open_sub_episode(int(env_index), _sub_observation(observations, int(env_index)))
+                self._open_sub_episode(
+                    int(env_index), _sub_observation(observations, int(env_index))
+                )
             self._resetting[:] = False
             self._any_resetting = False
         if terminations.any() or truncations.any():
@@ -1013,7 +1116,11 @@ class VectorEpisodeLogger(gym.vector.VectorWrapper, _LoggerCore):
                 if episode is None:
                     continue
                 episode.final_info = json_safe(
-                    {key: _sub_value(value, env_index) for key, value in infos.items() if not key.startswith("_") and is_numeric(value)}
+                    {
+                        key: _sub_value(value, env_index)
+                        for key, value in infos.items()
+                        if not key.startswith("_") and is_numeric(value)
+                    }
                 )
                 open_episodes.finish(
                     env_index,

@@ -40,13 +40,20 @@ def push_observation(hist, kstep, i, x, xd, pi, pf):
     return k, k * pf[core._fseg(pi, core.FS_SCAL)]
 
 
-def check_positive(name: str, label: str, value: Any, *, integer: bool = False,
-                   allow_zero: bool = False) -> None:
+def check_positive(
+    name: str, label: str, value: Any, *, integer: bool = False, allow_zero: bool = False
+) -> None:
     """Raise ValueError naming the estimator and the parameter unless value > 0 (>= 0)."""
-    ok_type = isinstance(value, (int, np.integer)) if integer else isinstance(
-        value, (int, float, np.integer, np.floating))
-    if isinstance(value, bool) or not ok_type or not math.isfinite(float(value)) or (
-        value < 0 if allow_zero else value <= 0
+    ok_type = (
+        isinstance(value, (int, np.integer))
+        if integer
+        else isinstance(value, (int, float, np.integer, np.floating))
+    )
+    if (
+        isinstance(value, bool)
+        or not ok_type
+        or not math.isfinite(float(value))
+        or (value < 0 if allow_zero else value <= 0)
     ):
         kind = "an integer" if integer else "a number"
         bound = ">= 0" if allow_zero else "> 0"
@@ -87,9 +94,13 @@ class BaselineEstimator(Estimator):
         capacity = signal_capacity(sc, [m["input"] for m in models])
         M = int(math.ceil((sc.h_max + extra_history) / dt)) + 8
         W = recorded_past_points(models)
-        require_memory(8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
-                       f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
-                       f"sub-env{'s' if N != 1 else ''}", sc.origin, history_cause(sc))
+        require_memory(
+            8.0 * N * 5 * n * (core.ring_size(M) + W + 1),
+            f"{self.name}'s history of {core.ring_size(M):.3g} grid points for {N} "
+            f"sub-env{'s' if N != 1 else ''}",
+            sc.origin,
+            history_cause(sc),
+        )
         self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
         self._M = core.ring_length(self._pi)
         self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
@@ -100,7 +111,8 @@ class BaselineEstimator(Estimator):
         self._low = np.asarray(models[0]["low"], dtype=np.float64)
         self._high = np.asarray(models[0]["high"], dtype=np.float64)
         self._theta = np.array([m["guess"] for m in models], dtype=np.float64).reshape(
-            N, observed.action_size)
+            N, observed.action_size
+        )
         self._measured_xdot = bool(observed.measurement.xdot)
         x0 = np.array([m["initial"].x0 for m in models], dtype=np.float64).reshape(N, n)
         if self._measured_xdot:

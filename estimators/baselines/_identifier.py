@@ -89,9 +89,39 @@ def _project_groups(step, group, n_groups, F, law):
 
 
 @_jit
-def identifier_update(x, xd, hist, kstep, sigs, pi, pf, law, theta, xhat, f_prev, J_prev, x_prev,
-                      G, P, gain, auto, scale, decay, phi, zeta, F, F_cap, forget, group,
-                      n_groups, project, low, high, work, dx_out):
+def identifier_update(
+    x,
+    xd,
+    hist,
+    kstep,
+    sigs,
+    pi,
+    pf,
+    law,
+    theta,
+    xhat,
+    f_prev,
+    J_prev,
+    x_prev,
+    G,
+    P,
+    gain,
+    auto,
+    scale,
+    decay,
+    phi,
+    zeta,
+    F,
+    F_cap,
+    forget,
+    group,
+    n_groups,
+    project,
+    low,
+    high,
+    work,
+    dx_out,
+):
     """One observation for every sub-env: push it, advance (12), adapt (13).
 
     x, xd : (N, n) observed x and x' (x' only serves the history's interpolation).

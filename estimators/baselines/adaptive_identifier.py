@@ -13,7 +13,8 @@ with Delta x = x - x_hat, G Hurwitz and G^T P + P G = -Q.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,8 +53,17 @@ class IdentifierBase(BaselineEstimator):
         """The action (N, U) from the identifier's unknowns."""
         return theta.copy()
 
-    def _start(self, models, model_sc: Scenario, group: np.ndarray, n_groups: int,
-               project: bool, theta0: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+    def _start(
+        self,
+        models,
+        model_sc: Scenario,
+        group: np.ndarray,
+        n_groups: int,
+        project: bool,
+        theta0: np.ndarray,
+        low: np.ndarray,
+        high: np.ndarray,
+    ) -> None:
         n = model_sc.states
         G = self.G
         G = -float(G) * np.eye(n) if np.ndim(G) == 0 else _square(self.name, "G", G, n)
@@ -81,7 +91,8 @@ class IdentifierBase(BaselineEstimator):
             g = np.atleast_1d(np.asarray(self.gain, dtype=np.float64))
             if g.size not in (1, U) or not np.isfinite(g).all() or (g < 0).any():
                 raise ValueError(
-                    f"{self.name}: gain must be one value or {U} values >= 0, got {self.gain!r}")
+                    f"{self.name}: gain must be one value or {U} values >= 0, got {self.gain!r}"
+                )
             self._gain = np.broadcast_to(g, (U,)).copy()
             self._auto = False
         if self.law not in _LAWS:
@@ -115,9 +126,21 @@ class IdentifierBase(BaselineEstimator):
         self._dx = np.zeros((N, n))
         pv = np.empty(max(len(model_sc.params), 1))
         for i in range(N):
-            model_rhs(0.0, 0, self._hist, i, self._sigs[i], self._pi, self._pf,
-                      self._id_theta[i], pv, np.zeros(n), self._f_prev[i], self._J_prev[i],
-                      self._work[i])
+            model_rhs(
+                0.0,
+                0,
+                self._hist,
+                i,
+                self._sigs[i],
+                self._pi,
+                self._pf,
+                self._id_theta[i],
+                pv,
+                np.zeros(n),
+                self._f_prev[i],
+                self._J_prev[i],
+                self._work[i],
+            )
 
     def _reset_impl(self, models, rng):
         sc: Scenario = models[0]["scenario"]
@@ -130,12 +153,39 @@ class IdentifierBase(BaselineEstimator):
 
     def _update_impl(self, obs):
         x, xd = self._observed(obs)
-        identifier_update(x, xd, self._hist, self._kstep, self._sigs, self._pi, self._pf,
-                          self._law, self._id_theta, self._xhat, self._f_prev, self._J_prev,
-                          self._xlast, self._G, self._P, self._gain, self._auto, self._scale,
-                          self._decay, self._phi, self._zeta, self._F, self._F_cap,
-                          self._forget, self._group, self._n_groups, self._project, self._id_low,
-                          self._id_high, self._work, self._dx)
+        identifier_update(
+            x,
+            xd,
+            self._hist,
+            self._kstep,
+            self._sigs,
+            self._pi,
+            self._pf,
+            self._law,
+            self._id_theta,
+            self._xhat,
+            self._f_prev,
+            self._J_prev,
+            self._xlast,
+            self._G,
+            self._P,
+            self._gain,
+            self._auto,
+            self._scale,
+            self._decay,
+            self._phi,
+            self._zeta,
+            self._F,
+            self._F_cap,
+            self._forget,
+            self._group,
+            self._n_groups,
+            self._project,
+            self._id_low,
+            self._id_high,
+            self._work,
+            self._dx,
+        )
         self._theta = self._readout(self._id_theta)
         return self._theta.copy()
 

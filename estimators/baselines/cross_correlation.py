@@ -8,7 +8,8 @@ v is reconstructed from the plant's observation as in `gradient` (``_structure.p
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -26,8 +27,28 @@ _jit = kernel()
 
 
 @_jit
-def correlation_update(x, xd, u_obs, hist, kstep, sigs, pi, pf, theta, Bpinv, uring, lag0,
-                       S_lag, S_v, decay, warm, low, high, work, rho_out):
+def correlation_update(
+    x,
+    xd,
+    u_obs,
+    hist,
+    kstep,
+    sigs,
+    pi,
+    pf,
+    theta,
+    Bpinv,
+    uring,
+    lag0,
+    S_lag,
+    S_v,
+    decay,
+    warm,
+    low,
+    high,
+    work,
+    rho_out,
+):
     """One observation for every sub-env: push it, update the correlation sums, re-read the peak.
 
     u_obs : (N, p) observed u(t_k); uring : (N, L, p) u at the last L grid points (index
@@ -49,8 +70,9 @@ def correlation_update(x, xd, u_obs, hist, kstep, sigs, pi, pf, theta, Bpinv, ur
         k, t = push_observation(hist, kstep, i, x[i], xd[i], pi, pf)
         for m in range(p):
             uring[i, k % L, m] = u_obs[i, m]
-        residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, theta[i], xd[i], pv, delta, jac,
-                              work[i])
+        residual_and_jacobian(
+            t, k, hist, i, sigs[i], pi, pf, theta[i], xd[i], pv, delta, jac, work[i]
+        )
         s = t - theta[i, 0]
         input_value(sigs[i], s, s + 1.0, pi, pf, uh, duh)
         # (32): v(t) = u(t - h) = u(t - h_hat) + B_h^+ Delta(t, h_hat)
@@ -183,17 +205,35 @@ class CrossCorrelation(BaselineEstimator):
         self._decay = math.exp(-dt / float(self.window))
         # accumulated weight after T seconds: (1 - decay^(T/dt)) / (1 - decay)
         steps = float(self.warmup) / dt
-        self._warm = (1.0 - self._decay ** steps) / (1.0 - self._decay) if steps > 0 else 0.0
+        self._warm = (1.0 - self._decay**steps) / (1.0 - self._decay) if steps > 0 else 0.0
         self._rho = np.zeros((N, G))
         return self._theta.copy()
 
     def _update_impl(self, obs):
         x, xd = self._observed(obs)
         u = np.ascontiguousarray(obs["u"])
-        correlation_update(x, xd, u, self._hist, self._kstep, self._sigs, self._pi, self._pf,
-                           self._theta, self._Bpinv, self._uring, self._lag0, self._S_lag,
-                           self._S_v, self._decay, self._warm, self._low, self._high,
-                           self._work, self._rho)
+        correlation_update(
+            x,
+            xd,
+            u,
+            self._hist,
+            self._kstep,
+            self._sigs,
+            self._pi,
+            self._pf,
+            self._theta,
+            self._Bpinv,
+            self._uring,
+            self._lag0,
+            self._S_lag,
+            self._S_v,
+            self._decay,
+            self._warm,
+            self._low,
+            self._high,
+            self._work,
+            self._rho,
+        )
         return self._theta.copy()
 
     @property

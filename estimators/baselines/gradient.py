@@ -11,7 +11,8 @@ In a plant, v comes from the model (``_structure.py``): v(t) - u(t - h_hat) = B_
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -32,8 +33,25 @@ P_CAP = 1e6
 
 
 @_jit
-def gradient_update(x, xd, hist, kstep, sigs, pi, pf, theta, P, P_max, Bpinv, gain, forgetting,
-                    low, high, work, err_out):
+def gradient_update(
+    x,
+    xd,
+    hist,
+    kstep,
+    sigs,
+    pi,
+    pf,
+    theta,
+    P,
+    P_max,
+    Bpinv,
+    gain,
+    forgetting,
+    low,
+    high,
+    work,
+    err_out,
+):
     """One observation for every sub-env: push it, then one Euler step of (15)-(16).
 
     x, xd : (N, n) observed x and x'; theta : (N, 1) delay estimates (updated in place);
@@ -49,8 +67,9 @@ def gradient_update(x, xd, hist, kstep, sigs, pi, pf, theta, P, P_max, Bpinv, ga
     du = np.empty(p)
     for i in range(N):
         k, t = push_observation(hist, kstep, i, x[i], xd[i], pi, pf)
-        residual_and_jacobian(t, k, hist, i, sigs[i], pi, pf, theta[i], xd[i], pv, delta, jac,
-                              work[i])
+        residual_and_jacobian(
+            t, k, hist, i, sigs[i], pi, pf, theta[i], xd[i], pv, delta, jac, work[i]
+        )
         h = theta[i, 0]
         s = t - h
         input_value(sigs[i], s, s + 1.0, pi, pf, u, du)
@@ -170,9 +189,25 @@ class GradientDelay(BaselineEstimator):
 
     def _update_impl(self, obs):
         x, xd = self._observed(obs)
-        gradient_update(x, xd, self._hist, self._kstep, self._sigs, self._pi, self._pf,
-                        self._theta, self._P, self._P_max, self._Bpinv, float(self.gain),
-                        float(self.forgetting), self._low, self._high, self._work, self._err)
+        gradient_update(
+            x,
+            xd,
+            self._hist,
+            self._kstep,
+            self._sigs,
+            self._pi,
+            self._pf,
+            self._theta,
+            self._P,
+            self._P_max,
+            self._Bpinv,
+            float(self.gain),
+            float(self.forgetting),
+            self._low,
+            self._high,
+            self._work,
+            self._err,
+        )
         return self._theta.copy()
 
     @property

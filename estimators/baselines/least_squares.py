@@ -15,7 +15,8 @@ the model is the same code as the plant.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -76,8 +77,9 @@ def window_residuals(hist, i, sig, pi, pf, theta, ks, targets, r, Jr, work):
     for a in range(ks.shape[0]):
         k = ks[a]
         # (32): Delta(t_k, theta) = x'(t_k) - f(t_k, theta)
-        residual_and_jacobian(k * dt, k, hist, i, sig, pi, pf, theta, targets[a], pv, delta, jac,
-                              work)
+        residual_and_jacobian(
+            k * dt, k, hist, i, sig, pi, pf, theta, targets[a], pv, delta, jac, work
+        )
         for j in range(n):
             r[a * n + j] = delta[j]
             for c in range(U):
@@ -85,8 +87,9 @@ def window_residuals(hist, i, sig, pi, pf, theta, ks, targets, r, Jr, work):
 
 
 @_jit
-def grid_search(hist, i, sig, pi, pf, theta0, ks, targets, dcols, grids, sizes, lcols, low,
-                high, work, best):
+def grid_search(
+    hist, i, sig, pi, pf, theta0, ks, targets, dcols, grids, sizes, lcols, low, high, work, best
+):
     """The best point of the delay grid, each with its linear least-squares fit of the other
     unknowns; returns the sum of squares and writes the point into best (U,).
 
@@ -123,8 +126,9 @@ def grid_search(hist, i, sig, pi, pf, theta0, ks, targets, dcols, grids, sizes, 
         c0 = 0.0
         for s in range(ks.shape[0]):
             k = ks[s]
-            residual_and_jacobian(k * dt, k, hist, i, sig, pi, pf, theta, targets[s], pv, delta,
-                                  jac, work)
+            residual_and_jacobian(
+                k * dt, k, hist, i, sig, pi, pf, theta, targets[s], pv, delta, jac, work
+            )
             for j in range(n):
                 c0 += delta[j] * delta[j]
                 for a in range(L):
@@ -255,11 +259,15 @@ class LeastSquares(BaselineEstimator):
         cols = {name: c for c, name in enumerate(sc.unknown_names)}
         dcols = [cols[u.name] for u in sc.unknowns if u.kind == "param" and u.name in delays]
         self._dcols = np.asarray(dcols, dtype=np.int64)
-        self._lcols = np.asarray([c for c in range(sc.action_size) if c not in dcols],
-                                 dtype=np.int64)
+        self._lcols = np.asarray(
+            [c for c in range(sc.action_size) if c not in dcols], dtype=np.int64
+        )
         D = len(dcols)
-        G = int(self.grid) if D <= 1 else max(2, min(int(self.grid),
-                                                     int(math.floor(MAX_GRID ** (1.0 / D)))))
+        G = (
+            int(self.grid)
+            if D <= 1
+            else max(2, min(int(self.grid), int(math.floor(MAX_GRID ** (1.0 / D)))))
+        )
         self._grids = np.zeros((max(D, 1), G))
         for d, c in enumerate(dcols):
             self._grids[d] = np.linspace(self._low[c], self._high[c], G)
@@ -302,18 +310,47 @@ class LeastSquares(BaselineEstimator):
         D = self._dcols.size
         if D <= 1 or not self._fitted[i]:
             # the product grid over all delays
-            sse = grid_search(self._hist, i, self._sigs[i], self._pi, self._pf, best.copy(), ks,
-                              targets, self._dcols, self._grids, self._sizes, self._lcols,
-                              self._low, self._high, self._work[i], best)
+            sse = grid_search(
+                self._hist,
+                i,
+                self._sigs[i],
+                self._pi,
+                self._pf,
+                best.copy(),
+                ks,
+                targets,
+                self._dcols,
+                self._grids,
+                self._sizes,
+                self._lcols,
+                self._low,
+                self._high,
+                self._work[i],
+                best,
+            )
         else:
             # later fits: two sweeps of one-delay grids, the others at the current estimate
             sse = np.inf
             for _ in range(2):
                 for d in range(D):
-                    sse = grid_search(self._hist, i, self._sigs[i], self._pi, self._pf,
-                                      best.copy(), ks, targets, self._dcols[d : d + 1],
-                                      self._line_grids[d : d + 1], self._line_sizes, self._lcols,
-                                      self._low, self._high, self._work[i], best)
+                    sse = grid_search(
+                        self._hist,
+                        i,
+                        self._sigs[i],
+                        self._pi,
+                        self._pf,
+                        best.copy(),
+                        ks,
+                        targets,
+                        self._dcols[d : d + 1],
+                        self._line_grids[d : d + 1],
+                        self._line_sizes,
+                        self._lcols,
+                        self._low,
+                        self._high,
+                        self._work[i],
+                        best,
+                    )
         self._fitted[i] = True
         if self.iterations > 0:
             best, sse = self._refine(i, ks, targets, best, sse)
@@ -332,9 +369,19 @@ class LeastSquares(BaselineEstimator):
         def evaluate(theta):
             key = theta.tobytes()
             if key not in cache:
-                window_residuals(self._hist, i, self._sigs[i], self._pi, self._pf,
-                                 np.ascontiguousarray(theta, dtype=np.float64), ks, targets, r,
-                                 Jr, self._work[i])
+                window_residuals(
+                    self._hist,
+                    i,
+                    self._sigs[i],
+                    self._pi,
+                    self._pf,
+                    np.ascontiguousarray(theta, dtype=np.float64),
+                    ks,
+                    targets,
+                    r,
+                    Jr,
+                    self._work[i],
+                )
                 cache.clear()
                 cache[key] = (r.copy(), Jr.copy())
             return cache[key]
@@ -342,9 +389,16 @@ class LeastSquares(BaselineEstimator):
         span = self._high - self._low
         x0 = np.clip(start, self._low, self._high)
         result = least_squares(
-            lambda th: evaluate(th)[0], x0, jac=lambda th: evaluate(th)[1],
-            bounds=(self._low, self._high), x_scale=span, method="trf",
-            max_nfev=int(self.iterations), xtol=1e-12, ftol=1e-12, gtol=1e-12,
+            lambda th: evaluate(th)[0],
+            x0,
+            jac=lambda th: evaluate(th)[1],
+            bounds=(self._low, self._high),
+            x_scale=span,
+            method="trf",
+            max_nfev=int(self.iterations),
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
         )
         refined = 2.0 * float(result.cost)
         if np.isfinite(refined) and refined <= sse:

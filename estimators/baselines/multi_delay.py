@@ -11,7 +11,8 @@ adapted by (13); by identifiability the A_hat_j, B_hat_j vanish except where tau
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -91,11 +92,15 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
                         target[j, col] += _folded(sc, e, name, where)
         keep = [j for j in range(n) if j not in moved]
         if keep:
+
             def strip(matrix):
                 if matrix is None:
                     return None
-                return tuple(row if j in keep else tuple(Entry(0.0) for _ in row)
-                             for j, row in enumerate(matrix))
+                return tuple(
+                    row if j in keep else tuple(Entry(0.0) for _ in row)
+                    for j, row in enumerate(matrix)
+                )
+
             rest.append(dataclasses.replace(term, A=strip(term.A), B=strip(term.B)))
     for ker in sc.kernels:
         for matrix in (ker.A, ker.B):
@@ -123,17 +128,25 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
                 unknowns.append(Unknown(a_name, -alpha_bound, alpha_bound, None))
 
                 def entries(M, a=a_name):
-                    return tuple(tuple(Entry(float(v), a) if v != 0.0 else Entry(0.0)
-                                       for v in row) for row in M)
-                fict.append(Term(delay=(float(taus[h][q]),) * n,
-                                 A=entries(A_h[h]) if A_h[h].any() else None,
-                                 B=entries(B_h[h]) if p and B_h[h].any() else None))
+                    return tuple(
+                        tuple(Entry(float(v), a) if v != 0.0 else Entry(0.0) for v in row)
+                        for row in M
+                    )
+
+                fict.append(
+                    Term(
+                        delay=(float(taus[h][q]),) * n,
+                        A=entries(A_h[h]) if A_h[h].any() else None,
+                        B=entries(B_h[h]) if p and B_h[h].any() else None,
+                    )
+                )
             col += m
         else:
             unknowns.append(u)
             col += u.size
-    model = dataclasses.replace(sc, params=tuple(params), terms=tuple(rest + fict),
-                                unknowns=tuple(unknowns))
+    model = dataclasses.replace(
+        sc, params=tuple(params), terms=tuple(rest + fict), unknowns=tuple(unknowns)
+    )
     return model, taus, cols, norms
 
 
@@ -245,7 +258,8 @@ class MultiDelay(IdentifierBase):
             raise ValueError(f"{self.name}: m must be >= 2, got {self.m!r}")
         if self.readout not in _READOUTS:
             raise ValueError(
-                f"{self.name}: readout must be one of {_READOUTS}, got {self.readout!r}")
+                f"{self.name}: readout must be one of {_READOUTS}, got {self.readout!r}"
+            )
         if not isinstance(self.constrain_sum, (bool, np.bool_)):
             raise ValueError(f"{self.name}: constrain_sum must be true or false")
         model, taus, cols, _ = fictitious_model(self.name, sc, int(self.m))
@@ -276,7 +290,7 @@ class MultiDelay(IdentifierBase):
                 else:
                     start = index[u.action_names[0]]
                     first = model_cols[c_u]
-                    theta0[i, first:first + u.size] = guess[start:start + u.size]
+                    theta0[i, first : first + u.size] = guess[start : start + u.size]
         low = np.array([u.low for u in model.unknowns for _ in range(u.size)], dtype=np.float64)
         high = np.array([u.high for u in model.unknowns for _ in range(u.size)], dtype=np.float64)
         # readout plan: per action column, ("delay", grid, model columns) or ("param", column)
@@ -312,9 +326,10 @@ class MultiDelay(IdentifierBase):
     @property
     def weights(self) -> dict[str, np.ndarray]:
         """The fictitious-term weights alpha_q per unknown delay, shape (N, m) each."""
-        return {h: self._id_theta[:, cols].copy()
-                for (tau, cols, _, _), h in zip(
-                    [p for p in self._plan if p[0] is not None], self._taus)}
+        return {
+            h: self._id_theta[:, cols].copy()
+            for (tau, cols, _, _), h in zip([p for p in self._plan if p[0] is not None], self._taus)
+        }
 
     @property
     def grid(self) -> dict[str, np.ndarray]:

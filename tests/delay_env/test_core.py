@@ -31,10 +31,6 @@ import gymnasium as gym
 import mpmath
 import numpy as np
 import pytest
-
-import delay_env
-from delay_env import load_scenario, scenario_to_dict, simulate
-
 from reference_solutions import (
     constant_delay_breakpoints,
     kernel_integral,
@@ -42,6 +38,9 @@ from reference_solutions import (
     solve_method_of_steps,
     varying_delay_breakpoints,
 )
+
+import delay_env
+from delay_env import load_scenario, scenario_to_dict, simulate
 
 DATA = Path(__file__).parents[1] / "data" / "example1_exact.json"
 
@@ -278,8 +277,9 @@ def test_offgrid_jump_costs_the_order_but_stays_bounded():
     def rhs(t, x, sol):
         return A0 @ x + A1 @ sol.delayed(t, H1) + B @ offgrid_u(t - H2)
 
-    ref = solve_method_of_steps(rhs, lambda s: np.array([0.5, -0.5]), [1.0, 0.0],
-                                constant_delay_breakpoints([H1], 8.0))
+    ref = solve_method_of_steps(
+        rhs, lambda s: np.array([0.5, -0.5]), [1.0, 0.0], constant_delay_breakpoints([H1], 8.0)
+    )
     dts = [0.04, 0.02, 0.01, 0.005]
     errors = grid_errors(d, ref, dts, every=0.04, t_end=8.0)
     for dt, e in zip(dts, errors):
@@ -399,8 +399,9 @@ def pw_kernel_dict(table_past: bool = False) -> dict:
         "dt": 0.01,
         "duration": 5.0,
         "terms": [{"delay": 0.0, "A": A0.tolist()}],
-        "kernels": [{"from": 0.2, "to": 1.0, "weight": {"xi": PW_XI, "value": PW_VALUE},
-                     "A": AK.tolist()}],
+        "kernels": [
+            {"from": 0.2, "to": 1.0, "weight": {"xi": PW_XI, "value": PW_VALUE}, "A": AK.tolist()}
+        ],
         "initial": {"past": past, "x0": [1.0, 0.0]},
     }
 
@@ -419,8 +420,9 @@ def pw_kernel_reference(table_past: bool = False):
         return np.array([0.5, -0.5])
 
     def rhs(t, x, sol):
-        y = kernel_integral(sol, t, 0.2, 1.0, pw_weight, corners=PW_XI,
-                            past_corners=PAST_T if table_past else ())
+        y = kernel_integral(
+            sol, t, 0.2, 1.0, pw_weight, corners=PW_XI, past_corners=PAST_T if table_past else ()
+        )
         return A0 @ x + AK @ y
 
     return solve_method_of_steps(rhs, past, [1.0, 0.0], constant_delay_breakpoints([0.2], 5.0))
@@ -605,8 +607,7 @@ def test_example3_table_past_against_method_of_steps():
     def rhs(t, x, sol):
         return A_0 @ x + A_h @ sol.delayed(t, 1.0)
 
-    ref = solve_method_of_steps(rhs, past, [1.0, 0.0],
-                                constant_delay_breakpoints([0.5], 6.0))
+    ref = solve_method_of_steps(rhs, past, [1.0, 0.0], constant_delay_breakpoints([0.5], 6.0))
     d = scenario_to_dict(sc)
     errors = grid_errors(d, ref, [0.05, 0.025, 0.0125], every=0.05, t_end=6.0)
     assert errors[-1] <= 1e-8, errors
@@ -615,12 +616,21 @@ def test_example3_table_past_against_method_of_steps():
 
 
 KERNEL_INPUTS = {
-    "multisine": {"kind": "multisine", "amplitude": [1.0, 0.4], "omega": [1.3, 3.1],
-                  "phase": [0.2, -1.0]},
+    "multisine": {
+        "kind": "multisine",
+        "amplitude": [1.0, 0.4],
+        "omega": [1.3, 3.1],
+        "phase": [0.2, -1.0],
+    },
     "piecewise_constant": {"kind": "piecewise_constant", "amplitude": 1.0, "hold": 0.3},
     "step_with_past": {"kind": "step", "value": [2.0], "at": 0.35, "past": [-1.0]},
-    "multisine_with_past": {"kind": "multisine", "amplitude": [1.0], "omega": [2.0],
-                            "phase": [0.5], "past": [0.3]},
+    "multisine_with_past": {
+        "kind": "multisine",
+        "amplitude": [1.0],
+        "omega": [2.0],
+        "phase": [0.5],
+        "past": [0.3],
+    },
 }
 
 
@@ -632,9 +642,12 @@ def test_kernel_of_the_input_against_quadrature(name):
     jumps (at 0 with ``past``), to 1e-12, whatever dt."""
     xi_w, v_w = [0.1, 0.4, 0.9], [1.0, -0.5, 2.0]
     d = {
-        "name": "kernel_input", "dt": 0.01, "duration": 3.0, "states": 1, "inputs": 1,
-        "kernels": [{"from": 0.1, "to": 0.9, "weight": {"xi": xi_w, "value": v_w},
-                     "B": [[1.5]]}],
+        "name": "kernel_input",
+        "dt": 0.01,
+        "duration": 3.0,
+        "states": 1,
+        "inputs": 1,
+        "kernels": [{"from": 0.1, "to": 0.9, "weight": {"xi": xi_w, "value": v_w}, "B": [[1.5]]}],
         "input": KERNEL_INPUTS[name],
     }
     tr = simulate(load_scenario(d), seed=2)
@@ -649,20 +662,27 @@ def test_kernel_of_the_input_against_quadrature(name):
         cuts = sorted({t - x for x in xi_w} | {j for j in jumps if t - 0.9 < j < t - 0.1})
         total = 0.0
         for a, b in zip(cuts, cuts[1:]):
-            total += quad(lambda s: np.interp(t - s, xi_w, v_w) * 1.5 * sig.value(s)[0], a, b,
-                          epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+            total += quad(
+                lambda s: np.interp(t - s, xi_w, v_w) * 1.5 * sig.value(s)[0],
+                a,
+                b,
+                epsabs=1e-14,
+                epsrel=1e-13,
+                limit=200,
+            )[0]
         assert abs(tr.xdot[k, 0] - total) <= 1e-12, (t, tr.xdot[k, 0], total)
 
 
-
-
-@pytest.mark.parametrize("omega", [
-    1.0,
-    1e-5,
-    1e-9,
-    1e-200,
-    0.0,
-])
+@pytest.mark.parametrize(
+    "omega",
+    [
+        1.0,
+        1e-5,
+        1e-9,
+        1e-200,
+        0.0,
+    ],
+)
 def test_kernel_of_a_slow_sine_input(omega):
     """x' = int_0^1 xi u(t - xi) dxi with u = sin(omega t + 0.5): x'(t_k) equals the integral
     by scipy quad to 1e-12 for every omega, slow sines (a valid multisine, or a smooth_random
@@ -670,16 +690,27 @@ def test_kernel_of_a_slow_sine_input(omega):
     from scipy.integrate import quad
 
     d = {
-        "name": "slow_sine", "dt": 0.01, "duration": 1.0, "states": 1, "inputs": 1,
-        "kernels": [{"from": 0.0, "to": 1.0, "weight": {"xi": [0.0, 1.0], "value": [0.0, 1.0]},
-                     "B": [[1.0]]}],
+        "name": "slow_sine",
+        "dt": 0.01,
+        "duration": 1.0,
+        "states": 1,
+        "inputs": 1,
+        "kernels": [
+            {
+                "from": 0.0,
+                "to": 1.0,
+                "weight": {"xi": [0.0, 1.0], "value": [0.0, 1.0]},
+                "B": [[1.0]],
+            }
+        ],
         "input": {"kind": "multisine", "amplitude": [1.0], "omega": [omega], "phase": [0.5]},
     }
     tr = simulate(load_scenario(d))
     for k in (0, 37, 50, 100):
         t = tr.t[k]
-        exact = quad(lambda s: (t - s) * math.sin(omega * s + 0.5), t - 1.0, t,
-                     epsabs=1e-14, epsrel=1e-12)[0]
+        exact = quad(
+            lambda s: (t - s) * math.sin(omega * s + 0.5), t - 1.0, t, epsabs=1e-14, epsrel=1e-12
+        )[0]
         assert abs(tr.xdot[k, 0] - exact) <= 1e-12, (t, tr.xdot[k, 0], exact)
 
 
@@ -696,11 +727,17 @@ def test_time_varying_coefficients_against_method_of_steps():
         return 0.5 + 0.4 * math.sin(1.7 * t)
 
     d = {
-        "name": "coef", "dt": 0.01, "duration": 6.0,
-        "params": {"a": {"t": [0.0, 2.0, 4.0], "value": [1.0, 2.0, 0.5]},
-                   "b": {"mean": 0.5, "amplitude": 0.4, "omega": 1.7}},
-        "terms": [{"delay": 0.0, "A": [["-a", 0.5], [0.3, -1.0]]},
-                  {"delay": 0.6, "A": [[0.0, 0.0], ["b", 0.0]]}],
+        "name": "coef",
+        "dt": 0.01,
+        "duration": 6.0,
+        "params": {
+            "a": {"t": [0.0, 2.0, 4.0], "value": [1.0, 2.0, 0.5]},
+            "b": {"mean": 0.5, "amplitude": 0.4, "omega": 1.7},
+        },
+        "terms": [
+            {"delay": 0.0, "A": [["-a", 0.5], [0.3, -1.0]]},
+            {"delay": 0.6, "A": [[0.0, 0.0], ["b", 0.0]]},
+        ],
         "initial": {"past": [0.5, -0.5], "x0": [1.0, 0.0]},
     }
 
@@ -708,8 +745,12 @@ def test_time_varying_coefficients_against_method_of_steps():
         xd = sol.delayed(t, 0.6)
         return np.array([-a_of(t) * x[0] + 0.5 * x[1], 0.3 * x[0] - x[1] + b_of(t) * xd[0]])
 
-    ref = solve_method_of_steps(rhs, lambda s: np.array([0.5, -0.5]), [1.0, 0.0],
-                                constant_delay_breakpoints([0.6], 6.0, extra=[2.0, 4.0]))
+    ref = solve_method_of_steps(
+        rhs,
+        lambda s: np.array([0.5, -0.5]),
+        [1.0, 0.0],
+        constant_delay_breakpoints([0.6], 6.0, extra=[2.0, 4.0]),
+    )
     errors = grid_errors(d, ref, [0.04, 0.02, 0.01], every=0.04, t_end=6.0)
     assert errors[-1] <= 1e-8, errors
     # the table's kinks sit on the grid, so the order survives them
@@ -722,11 +763,19 @@ def test_unknown_kernel_truth_residual_and_jacobian():
     residual vanishes at the truth (the weight is linear between the grid points, so the
     hat-function expansion of (59)-(60) is exact); d f / d w_g matches central differences."""
     d = {
-        "name": "kernel_grid", "dt": 0.01, "duration": 3.0,
+        "name": "kernel_grid",
+        "dt": 0.01,
+        "duration": 3.0,
         "terms": [{"delay": 0.0, "A": [[-1.0]]}],
-        "kernels": [{"name": "k", "from": 0.0, "to": 1.0,
-                     "weight": {"xi": [0.0, 0.5, 1.0], "value": [0.2, 1.0, 0.4]},
-                     "A": [[0.5]]}],
+        "kernels": [
+            {
+                "name": "k",
+                "from": 0.0,
+                "to": 1.0,
+                "weight": {"xi": [0.0, 0.5, 1.0], "value": [0.2, 1.0, 0.4]},
+                "A": [[0.5]],
+            }
+        ],
         "initial": {"past": [1.0]},
         "unknown": {"k": {"grid": 3, "min": -2.0, "max": 2.0}},
     }

@@ -146,19 +146,30 @@ def test_every_format_reads_the_same_samples_bit_for_bit(reference, file_format)
 def test_an_episode_log_keeps_its_metadata(reference, file_format):
     table = read_table(reference[1][file_format], needed=NEEDED)
     assert table.meta["unknowns"] == list(UNKNOWNS)
-    assert table.meta["initial_observation"]["x"] == list(reference[0]["x0"][:1]) + list(reference[0]["x1"][:1])
+    assert table.meta["initial_observation"]["x"] == list(reference[0]["x0"][:1]) + list(
+        reference[0]["x1"][:1]
+    )
     assert set(table.columns) == set(NEEDED)  # optional columns only when asked for
 
 
 def test_every_format_gives_the_same_recording(reference):
     rows, files = reference
-    recordings = [load_recording(files[name], states=2, inputs=1, unknowns=UNKNOWNS) for name in FORMATS]
+    recordings = [
+        load_recording(files[name], states=2, inputs=1, unknowns=UNKNOWNS) for name in FORMATS
+    ]
     first = recordings[0]
-    assert not first.resampled and first.dt == DT and first.samples == STEPS + 1 and first.missing_count == 0
+    assert (
+        not first.resampled
+        and first.dt == DT
+        and first.samples == STEPS + 1
+        and first.missing_count == 0
+    )
     np.testing.assert_array_equal(first.x, np.column_stack([rows["x0"], rows["x1"]]))
     for recording in recordings[1:]:
         for name in ("x", "xdot", "u", "udot", "missing", "hold", "noise"):
-            np.testing.assert_array_equal(getattr(recording, name), getattr(first, name), err_msg=name)
+            np.testing.assert_array_equal(
+                getattr(recording, name), getattr(first, name), err_msg=name
+            )
         for name in UNKNOWNS:
             np.testing.assert_array_equal(recording.truth[name], first.truth[name])
         assert recording.dt == first.dt and recording.rows == first.rows
@@ -166,7 +177,9 @@ def test_every_format_gives_the_same_recording(reference):
 
 def test_reading_a_csv_does_not_import_logging_tools():
     code = "import sys, delay_env.data_files, delay_env.recording; print('logging_tools' in sys.modules)"
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
     assert result.stdout.strip() == "False"
 
 
@@ -178,7 +191,7 @@ def test_a_column_mapping_names_the_files_columns_and_extra_columns_are_ignored(
     path.write_text(
         "TimeStamp,operator,temperature,heater,notes\n"
         "0.0,anna,20.5,1.0,start\n"
-        "0.5,bob,20.75,1.0,\"door, open\"\n"
+        '0.5,bob,20.75,1.0,"door, open"\n'
         "1.0,,21.0,0.0,xyz\n"
     )
     table = read_table(
@@ -219,7 +232,9 @@ def test_a_mapping_key_that_is_not_a_role_is_refused(tmp_path, role):
 
 
 def test_optional_columns_are_read_only_when_present(tmp_path):
-    path = write_csv(tmp_path / "run.csv", {"t": np.arange(3.0), "x0": np.ones(3), "truth_h": np.full(3, 0.5)})
+    path = write_csv(
+        tmp_path / "run.csv", {"t": np.arange(3.0), "x0": np.ones(3), "truth_h": np.full(3, 0.5)}
+    )
     table = read_table(path, needed=["x0"], optional=["xdot0", "truth_h", "truth_k"])
     assert set(table.columns) == {"x0", "truth_h"}
 
@@ -255,7 +270,13 @@ def test_blank_lines_are_skipped_and_rows_keep_their_line_numbers(tmp_path):
 
 def test_an_npz_splits_two_dimensional_state_and_input_arrays(tmp_path):
     path = tmp_path / "run.npz"
-    np.savez(path, t=np.arange(4) * 0.5, x=np.arange(8.0).reshape(4, 2), u=np.arange(4.0)[:, None], extra=np.eye(3))
+    np.savez(
+        path,
+        t=np.arange(4) * 0.5,
+        x=np.arange(8.0).reshape(4, 2),
+        u=np.arange(4.0)[:, None],
+        extra=np.eye(3),
+    )
     table = read_table(path, needed=["x0", "x1", "u0"])
     np.testing.assert_array_equal(table.columns["x1"], [1.0, 3.0, 5.0, 7.0])
     np.testing.assert_array_equal(table.columns["u0"], [0.0, 1.0, 2.0, 3.0])
@@ -263,7 +284,9 @@ def test_an_npz_splits_two_dimensional_state_and_input_arrays(tmp_path):
     named = tmp_path / "named.npz"
     np.savez(named, x=np.zeros((4, 2)), t=np.arange(4.0), x0=np.ones(4), u=np.arange(4.0))
     table = read_table(named, needed=["x0", "x1", "u0"])
-    np.testing.assert_array_equal(table.columns["x0"], np.ones(4))  # the array named x0, not x's column
+    np.testing.assert_array_equal(
+        table.columns["x0"], np.ones(4)
+    )  # the array named x0, not x's column
     np.testing.assert_array_equal(table.columns["u0"], np.arange(4.0))  # a 1-D u is u0
 
 
@@ -281,7 +304,11 @@ def test_numeric_time_is_counted_from_the_first_row(tmp_path):
 @pytest.mark.parametrize(
     ("stamps", "seconds", "t0"),
     [
-        (["2024-03-01 12:00:00", "2024-03-01 12:00:00.250", "2024-03-01 12:00:01"], [0.0, 0.25, 1.0], 1709294400.0),
+        (
+            ["2024-03-01 12:00:00", "2024-03-01 12:00:00.250", "2024-03-01 12:00:01"],
+            [0.0, 0.25, 1.0],
+            1709294400.0,
+        ),
         (
             ["2024-03-01T12:00:00+01:00", "2024-03-01T11:00:00.5Z", "2024-03-01T12:00:02+01:00"],
             [0.0, 0.5, 2.0],
@@ -302,7 +329,9 @@ def test_date_time_stamps_are_seconds_from_the_first_sample(tmp_path, stamps, se
 def test_parquet_date_times_with_a_time_zone(tmp_path):
     path = tmp_path / "clock.parquet"
     stamps = pd.date_range("2024-03-01 12:00", periods=5, freq="20ms", tz="Europe/Paris")
-    pd.DataFrame({"TimeStamp": stamps, "x0": np.arange(5.0), "label": list("abcde")}).to_parquet(path)
+    pd.DataFrame({"TimeStamp": stamps, "x0": np.arange(5.0), "label": list("abcde")}).to_parquet(
+        path
+    )
     table = read_table(path, needed=["x0"], columns={"t": "TimeStamp"})
     np.testing.assert_array_equal(table.time, np.arange(5) * 0.02)
     assert table.t0 == 1709290800.0 and table.start.startswith("2024-03-01 12:00:00")
@@ -311,10 +340,19 @@ def test_parquet_date_times_with_a_time_zone(tmp_path):
 # --- bad data: one DataError line naming the file and the place --------------------------------
 
 BAD_TABLES = {
-    "not a number": ("t,x0,u0\n0,1,2\n1,2,3\n2,abc,4\n", "line 4, column x0: 'abc' is not a number"),
-    "backwards": ("t,x0,u0\n4.4,1,0\n4.6,2,0\n4.5,3,0\n", "line 4, column t: time goes backwards (4.5 after 4.6)"),
+    "not a number": (
+        "t,x0,u0\n0,1,2\n1,2,3\n2,abc,4\n",
+        "line 4, column x0: 'abc' is not a number",
+    ),
+    "backwards": (
+        "t,x0,u0\n4.4,1,0\n4.6,2,0\n4.5,3,0\n",
+        "line 4, column t: time goes backwards (4.5 after 4.6)",
+    ),
     "repeats": ("t,x0,u0\n4.4,1,0\n4.5,2,0\n4.5,3,0\n", "line 4, column t: time repeats (4.5)"),
-    "time missing": ("t,x0,u0\n0,1,0\n,2,0\n", "line 3, column t: the time is missing (every row needs one)"),
+    "time missing": (
+        "t,x0,u0\n0,1,0\n,2,0\n",
+        "line 3, column t: the time is missing (every row needs one)",
+    ),
     "time not a number": (
         "t,x0,u0\n0,1,0\nsoon,2,0\n",
         "line 3, column t: 'soon' is not a number of seconds (the first time is)",
@@ -333,10 +371,16 @@ BAD_TABLES = {
     ),
     "header only": ("t,x0,u0\n", "no data rows"),
     "empty": ("", "the file is empty"),
-    "no header": ("0,1,2\n1,2,3\n", "line 1: no header row ('0,1,2' holds numbers; the first line names the columns)"),
+    "no header": (
+        "0,1,2\n1,2,3\n",
+        "line 1: no header row ('0,1,2' holds numbers; the first line names the columns)",
+    ),
     "JSON": ('{"t": [0, 1], "x0": [1, 2]}\n', "not a table (a JSON document)"),
     "JSON list": ("[[0, 1], [1, 2]]\n", "not a table (a JSON document)"),
-    "long cell": ("t,x0,u0\n0," + "w" * 80 + ",1\n", "line 2, column x0: '" + "w" * 37 + "...' is not a number"),
+    "long cell": (
+        "t,x0,u0\n0," + "w" * 80 + ",1\n",
+        "line 2, column x0: '" + "w" * 37 + "...' is not a number",
+    ),
 }
 
 
@@ -412,7 +456,9 @@ def test_a_device_is_refused():
 def test_a_file_over_the_size_cap_is_refused_before_reading(tmp_path, monkeypatch):
     path = write_csv(tmp_path / "big.csv", {"t": np.arange(100.0), "x0": np.arange(100.0)})
     monkeypatch.setattr(data_files, "MAX_DATA_BYTES", 256)
-    monkeypatch.setattr(data_files, "_open_table", lambda source: pytest.fail("the file was opened"))
+    monkeypatch.setattr(
+        data_files, "_open_table", lambda source: pytest.fail("the file was opened")
+    )
     size = path.stat().st_size
     message = _error_of(path)
     assert message == (
@@ -436,7 +482,9 @@ def test_an_unreadable_file(tmp_path, monkeypatch):
     assert _error_of(path) == f"{path}: cannot read the file (Permission denied)"
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="file permissions do not stop root")
+@pytest.mark.skipif(
+    os.name != "posix" or os.geteuid() == 0, reason="file permissions do not stop root"
+)
 def test_a_file_without_read_permission(tmp_path):
     path = write_csv(tmp_path / "locked.csv", {"t": np.arange(3.0), "x0": np.ones(3)})
     path.chmod(0)
@@ -452,7 +500,9 @@ def test_an_unfinished_log_suggests_recovering_it(tmp_path, suffix):
     for _ in range(10):
         env.step(np.array([1.0, 1.0]))
     cut = tmp_path / f"cut{suffix}"
-    shutil.copy(next(path for path in env.files if path.suffix == suffix), cut)  # a copy of a file being written
+    shutil.copy(
+        next(path for path in env.files if path.suffix == suffix), cut
+    )  # a copy of a file being written
     env.close()
     assert not read_episode(cut, allow_incomplete=True).complete
     assert _error_of(cut) == (
@@ -477,7 +527,9 @@ def test_the_magic_bytes_match_the_log_writers():
 def test_a_log_reader_that_cannot_be_loaded(reference, monkeypatch):
     monkeypatch.setattr(data_files, "LOG_READER", "no_such_module_here:read_episode")
     message = _error_of(reference[1]["mcap"])
-    expected = f"{reference[1]['mcap']}: an episode log, but its reader 'no_such_module_here:read_episode'"
+    expected = (
+        f"{reference[1]['mcap']}: an episode log, but its reader 'no_such_module_here:read_episode'"
+    )
     assert message.startswith(expected)
 
 
@@ -517,5 +569,11 @@ def test_nothing_in_a_file_is_evaluated(tmp_path):
     assert not marker.exists()
     objects = tmp_path / "objects.npz"
     np.savez(objects, t=np.arange(2.0), x0=np.array([{"a": 1}, None], dtype=object))
-    assert _error_of(objects).endswith("column x0: missing (the model needs it; columns in the file: t)")
-    json.dumps(read_table(write_csv(tmp_path / "ok.csv", {"t": np.arange(2.0), "x0": np.ones(2)}), needed=["x0"]).meta)
+    assert _error_of(objects).endswith(
+        "column x0: missing (the model needs it; columns in the file: t)"
+    )
+    json.dumps(
+        read_table(
+            write_csv(tmp_path / "ok.csv", {"t": np.arange(2.0), "x0": np.ones(2)}), needed=["x0"]
+        ).meta
+    )

@@ -67,8 +67,15 @@ def run(env, actions, seed):
     trace = [({k: v.copy() for k, v in obs.items()}, None, None, None, info["model"]["guess"])]
     for a in actions:
         obs, r, term, trunc, info = env.step(a)
-        trace.append(({k: v.copy() for k, v in obs.items()}, r, (term, trunc),
-                      {k: np.array(v, copy=True) for k, v in info.items()}, None))
+        trace.append(
+            (
+                {k: v.copy() for k, v in obs.items()},
+                r,
+                (term, trunc),
+                {k: np.array(v, copy=True) for k, v in info.items()},
+                None,
+            )
+        )
         if term or trunc:
             break
     return trace
@@ -102,7 +109,9 @@ def random_actions(env, count, seed=0):
 def test_registered_ids():
     """The four ids of the contract are registered, each with a vector entry point."""
     assert set(delay_env.ENV_IDS) == {
-        "delay_env/Example1-v0", "delay_env/Example2-v0", "delay_env/Example3-v0",
+        "delay_env/Example1-v0",
+        "delay_env/Example2-v0",
+        "delay_env/Example3-v0",
         "delay_env/DelayID-v0",
     }
     for env_id in delay_env.ENV_IDS:
@@ -207,8 +216,13 @@ def test_reset_guess_option():
     env = gym.make("delay_env/Example2-v0")
     _, info = env.reset(seed=0, options={"guess": {"h2": 4.5}})
     np.testing.assert_array_equal(info["model"]["guess"], [1.8, 4.5])
-    for bad in ({"guess": {"nope": 1.0}}, {"guess": {"h1": 9.0}}, {"guess": {"h1": math.nan}},
-                {"other": 1}, "guess"):
+    for bad in (
+        {"guess": {"nope": 1.0}},
+        {"guess": {"h1": 9.0}},
+        {"guess": {"h1": math.nan}},
+        {"other": 1},
+        "guess",
+    ):
         with pytest.raises(ValueError):
             env.reset(seed=0, options=bad)
 
@@ -305,8 +319,15 @@ def test_bad_action_is_one_clear_error_and_changes_nothing(kind):
             elif kind in ("below", "above"):
                 assert "bounds" in message and ("h1" if kind == "below" else "h2") in message
         obs, r, term, trunc, info = env_a.step(a)
-        got.append(({k2: v.copy() for k2, v in obs.items()}, r, (term, trunc),
-                    {k2: np.array(v, copy=True) for k2, v in info.items()}, None))
+        got.append(
+            (
+                {k2: v.copy() for k2, v in obs.items()},
+                r,
+                (term, trunc),
+                {k2: np.array(v, copy=True) for k2, v in info.items()},
+                None,
+            )
+        )
     assert_traces_equal(got, ref[1:])
 
 
@@ -394,8 +415,10 @@ def reward_dict() -> dict:
     """Example 1 with a sine delay h(t) = 1 + 0.2 sin(0.5 t) and a0 both unknown."""
     d = builtin_dict("example1", duration=5.0, dt=0.01)
     d["params"]["h"] = {"mean": 1.0, "amplitude": 0.2, "omega": 0.5, "phase": 0.0}
-    d["unknown"] = {"h": {"guess": 0.8, "min": 0.0, "max": 2.0},
-                    "a0": {"guess": 0.0, "min": -2.0, "max": 2.0}}
+    d["unknown"] = {
+        "h": {"guess": 0.8, "min": 0.0, "max": 2.0},
+        "a0": {"guess": 0.0, "min": -2.0, "max": 2.0},
+    }
     return d
 
 
@@ -428,8 +451,9 @@ def test_return_is_minus_the_integral_of_the_normalised_error():
     assert total == pytest.approx(-iae_from_info, rel=1e-12)
     exact = 0.0
     for a, t0 in zip(held, t0s):
-        e_h = quad(lambda t: abs(a[0] - 1.0 - 0.2 * math.sin(0.5 * t)), t0, t0 + dt,
-                   epsabs=1e-14)[0]
+        e_h = quad(lambda t: abs(a[0] - 1.0 - 0.2 * math.sin(0.5 * t)), t0, t0 + dt, epsabs=1e-14)[
+            0
+        ]
         exact += 0.5 * (e_h / 2.0 + dt * abs(a[1] + 0.5) / 4.0)
     bound = 5.0 * dt * 0.1 / (2 * 2.0) / 2  # only h varies; mean over two unknowns
     assert abs(total + exact) <= bound * 1.01

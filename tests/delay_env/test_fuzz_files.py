@@ -12,7 +12,6 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from delay_env import DelayIdEnv, ScenarioError, load_scenario
 
@@ -20,9 +19,30 @@ FILES = 1200
 BENCHMARK_SCENARIOS = Path(__file__).parents[2] / "benchmarks" / "scenarios"
 
 #: values a mutation puts where a number was
-ODD_VALUES = ["nan", "inf", "-inf", "-1", "0", "1e308", "-1e308", "1e-320", "12345678901234567890123",
-              '"abc"', "true", "[]", "[[]]", "{}", '"-"', '"h"', "0x10", "1_000", "[1, [2]]",
-              "{ mean = 1 }", '"" ', "[" * 40 + "]" * 40]
+ODD_VALUES = [
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "12345678901234567890123",
+    '"abc"',
+    "true",
+    "[]",
+    "[[]]",
+    "{}",
+    '"-"',
+    '"h"',
+    "0x10",
+    "1_000",
+    "[1, [2]]",
+    "{ mean = 1 }",
+    '"" ',
+    "[" * 40 + "]" * 40,
+]
 
 
 def seeds() -> list[str]:
@@ -44,7 +64,7 @@ def mutate(text: str, rng: random.Random) -> str | bytes:
         numbers = list(re.finditer(r"(?<![\w.])-?\d+(\.\d+)?(e-?\d+)?", text))
         if numbers:
             m = rng.choice(numbers)
-            return text[: m.start()] + rng.choice(ODD_VALUES) + text[m.end():]
+            return text[: m.start()] + rng.choice(ODD_VALUES) + text[m.end() :]
     elif kind == 3 and lines:  # a key renamed
         i = rng.randrange(len(lines))
         lines[i] = re.sub(r"^(\s*)(\w+)", lambda m: m.group(1) + m.group(2)[::-1], lines[i])

@@ -29,8 +29,9 @@ except ImportError:  # rootdir-relative imports (pytest's default "prepend" mode
     from strategies import valid_scenario_dicts
 
 
-def scalar_plant(name, *, past=0.0, x0=0.0, input_=None, delay_on="A", unknown=None, dt=0.01,
-                 duration=5.0):
+def scalar_plant(
+    name, *, past=0.0, x0=0.0, input_=None, delay_on="A", unknown=None, dt=0.01, duration=5.0
+):
     """x'(t) = a x(t) + 0.5 x(t - h) [+ b u(t - h)], a = -1, h = 1, as a scenario dict."""
     terms = [{"delay": 0.0, "A": [["a"]]}]
     delayed = {"delay": "h"}
@@ -40,7 +41,9 @@ def scalar_plant(name, *, past=0.0, x0=0.0, input_=None, delay_on="A", unknown=N
         delayed["B"] = [["b"]]
     terms.append(delayed)
     data = {
-        "name": name, "dt": dt, "duration": duration,
+        "name": name,
+        "dt": dt,
+        "duration": duration,
         "params": {"a": -1.0, "h": 1.0, "b": 1.0},
         "terms": terms,
         "initial": {"past": [past], "x0": [x0]},
@@ -53,7 +56,9 @@ def scalar_plant(name, *, past=0.0, x0=0.0, input_=None, delay_on="A", unknown=N
 
 def example1_dict(scale=1.0):
     return {
-        "name": "example1_scaled", "dt": 0.001, "duration": 10.0,
+        "name": "example1_scaled",
+        "dt": 0.001,
+        "duration": 10.0,
         "params": {"a0": -0.5, "a1": 1.0, "h": 1.0},
         "terms": [{"delay": 0.0, "A": [["a0"]]}, {"delay": "h", "A": [["a1"]]}],
         "initial": {"past": [0.0], "x0": [scale]},
@@ -176,8 +181,9 @@ def test_zero_state_without_input_is_not_identifiable():
 
 def test_constant_input_at_equilibrium_is_not_identifiable():
     # x* = b u / -(a + 0.5) = 2 for u = 1: x' = 0 and the delayed values equal the current ones
-    data = scalar_plant("rest", past=2.0, x0=2.0, delay_on="AB",
-                        input_={"kind": "constant", "value": [1.0]})
+    data = scalar_plant(
+        "rest", past=2.0, x0=2.0, delay_on="AB", input_={"kind": "constant", "value": [1.0]}
+    )
     rep = check(data)
     assert not rep.identifiable
     assert "equilibrium" in rep.reasons[0] and "constant input" in rep.reasons[0]
@@ -198,12 +204,21 @@ def test_equilibrium_without_input_is_not_identifiable():
 
 
 def test_leaving_the_equilibrium_makes_it_identifiable():
-    off = check(scalar_plant("off", past=2.0, x0=3.0, delay_on="AB",
-                             input_={"kind": "constant", "value": [1.0]}))
+    off = check(
+        scalar_plant(
+            "off", past=2.0, x0=3.0, delay_on="AB", input_={"kind": "constant", "value": [1.0]}
+        )
+    )
     assert off.identifiable and off.identifiable_from == pytest.approx(1.0)
-    jumps = check(scalar_plant("jumps", past=2.0, x0=2.0, delay_on="AB",
-                               input_={"kind": "piecewise_constant", "amplitude": 1.0,
-                                       "hold": 1.0}))
+    jumps = check(
+        scalar_plant(
+            "jumps",
+            past=2.0,
+            x0=2.0,
+            delay_on="AB",
+            input_={"kind": "piecewise_constant", "amplitude": 1.0, "hold": 1.0},
+        )
+    )
     assert jumps.identifiable
     assert jumps.input_richness is not None and jumps.input_richness.satisfied
 
@@ -220,9 +235,15 @@ def test_delayed_step_is_identified_through_its_jump():
 
 def test_collinear_unknowns_are_not_identifiable():
     data = {
-        "name": "collinear", "dt": 0.01, "duration": 10.0, "params": {"b": 1.0, "c": 0.5},
-        "terms": [{"delay": 0.0, "A": [[-1.0]]}, {"delay": 1.0, "B": [["b"]]},
-                  {"delay": 1.0, "B": [["c"]]}],
+        "name": "collinear",
+        "dt": 0.01,
+        "duration": 10.0,
+        "params": {"b": 1.0, "c": 0.5},
+        "terms": [
+            {"delay": 0.0, "A": [[-1.0]]},
+            {"delay": 1.0, "B": [["b"]]},
+            {"delay": 1.0, "B": [["c"]]},
+        ],
         "input": {"kind": "smooth_random", "amplitude": 1.0},
         "unknown": {"b": {"min": 0.0, "max": 2.0}, "c": {"min": 0.0, "max": 2.0}},
     }
@@ -235,7 +256,10 @@ def test_collinear_unknowns_are_not_identifiable():
 def test_c1_of_a_linear_parameter_is_exact():
     # x' = a x + u: Delta(t, a') = (a - a') x(t), so c1_w = 1 / mean_w |x|
     data = {
-        "name": "lin", "dt": 0.01, "duration": 5.0, "params": {"a": -1.0},
+        "name": "lin",
+        "dt": 0.01,
+        "duration": 5.0,
+        "params": {"a": -1.0},
         "terms": [{"delay": 0.0, "A": [["a"]], "B": [[1.0]]}],
         "input": {"kind": "multisine", "amplitude": [1.0], "omega": [1.3]},
         "initial": {"past": [1.0], "x0": [1.0]},
@@ -277,10 +301,15 @@ def test_rank_condition_is_exact_in_decimals():
 
 def test_rank_condition_of_scenarios():
     chain = {
-        "name": "chain", "dt": 0.01, "duration": 3.0, "params": {"h": 1.5},
-        "terms": [{"delay": 0.0, "A": [[-1.0, 0.0], [0.0, -1.0]]},
-                  {"delay": 0.5, "B": [[1.0], [0.0]]},
-                  {"delay": "h", "A": [[0.0, 0.0], [1.0, 0.0]]}],
+        "name": "chain",
+        "dt": 0.01,
+        "duration": 3.0,
+        "params": {"h": 1.5},
+        "terms": [
+            {"delay": 0.0, "A": [[-1.0, 0.0], [0.0, -1.0]]},
+            {"delay": 0.5, "B": [[1.0], [0.0]]},
+            {"delay": "h", "A": [[0.0, 0.0], [1.0, 0.0]]},
+        ],
         "input": {"kind": "smooth_random"},
         "unknown": {"h": {"min": 0.0, "max": 3.0}},
     }
@@ -331,9 +360,14 @@ def test_jump_vectors_of_a_step():
 @pytest.mark.parametrize("amplitude, spans", [([1.0, 1.0], True), ([1.0, 0.0], False)])
 def test_input_richness_of_a_piecewise_constant_input(amplitude, spans):
     data = {
-        "name": "pwc", "dt": 0.01, "duration": 6.0, "params": {"h": 0.5},
-        "terms": [{"delay": 0.0, "A": [[-1.0, 0.0], [1.0, -1.0]]},
-                  {"delay": "h", "B": [[1.0, 0.0], [0.0, 1.0]]}],
+        "name": "pwc",
+        "dt": 0.01,
+        "duration": 6.0,
+        "params": {"h": 0.5},
+        "terms": [
+            {"delay": 0.0, "A": [[-1.0, 0.0], [1.0, -1.0]]},
+            {"delay": "h", "B": [[1.0, 0.0], [0.0, 1.0]]},
+        ],
         "input": {"kind": "piecewise_constant", "amplitude": amplitude, "hold": 1.0},
         "unknown": {"h": {"min": 0.0, "max": 2.0}},
     }
@@ -364,10 +398,15 @@ def test_lemma1_can_vanish_while_the_delay_is_identifiable():
     h = 2 * np.pi
     ts = np.linspace(-h, 0.0, 1001)
     data = {
-        "name": "circle", "dt": 0.01, "duration": 12.0, "params": {"h": h},
+        "name": "circle",
+        "dt": 0.01,
+        "duration": 12.0,
+        "params": {"h": h},
         "terms": [{"delay": "h", "A": [[0.0, 1.0], [-1.0, 0.0]]}],
-        "initial": {"past": {"t": ts.tolist(), "x": [[np.cos(s), -np.sin(s)] for s in ts]},
-                    "x0": [1.0, 0.0]},
+        "initial": {
+            "past": {"t": ts.tolist(), "x": [[np.cos(s), -np.sin(s)] for s in ts]},
+            "x0": [1.0, 0.0],
+        },
         "unknown": {"h": {"min": 5.0, "max": 7.0}},
     }
     rep = check(data, window=2.0)

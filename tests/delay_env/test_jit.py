@@ -52,7 +52,11 @@ def test_a_kernel_compiles_once_for_every_constant():
 @pytest.mark.parametrize("name", KERNEL_MODULES)
 def test_every_kernel_of_the_project_is_made_by_kernel(name):
     module = importlib.import_module(name)
-    plain = [attr for attr, obj in vars(module).items()
-             if isinstance(obj, Dispatcher) and obj.__module__ == name
-             and "get_call_template" not in vars(obj)]
+    plain = [
+        attr
+        for attr, obj in vars(module).items()
+        if isinstance(obj, Dispatcher)
+        and obj.__module__ == name
+        and "get_call_template" not in vars(obj)
+    ]
     assert plain == [], f"{name}: compiled with numba.njit directly: {plain}"

@@ -12,8 +12,8 @@ def test_parallel_step_equals_serial():
     b, _ = threaded.reset(seed=5)
     action = np.tile([1.8, 2.7], (8, 1))
     for _ in range(300):
-        a, ra, *_ , ia = serial.step(action)
-        b, rb, *_ , ib = threaded.step(action)
+        a, ra, *_, ia = serial.step(action)
+        b, rb, *_, ib = threaded.step(action)
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])
         np.testing.assert_array_equal(ra, rb)

@@ -34,8 +34,9 @@ def random_action(env, rng):
 
 
 @settings(max_examples=120, **SETTINGS)
-@given(d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True),
-       seed=st.integers(0, 2**31 - 1))
+@given(
+    d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True), seed=st.integers(0, 2**31 - 1)
+)
 def test_stable_scenarios_run_and_stay_finite(d, seed):
     """A few hundred steps of random in-bounds actions: no exception, no divergence, every
     observation, reward and info entry finite (the residual and error once an action was
@@ -63,8 +64,9 @@ def test_stable_scenarios_run_and_stay_finite(d, seed):
 
 
 @settings(max_examples=40, **SETTINGS)
-@given(d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True),
-       seed=st.integers(0, 2**31 - 1))
+@given(
+    d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True), seed=st.integers(0, 2**31 - 1)
+)
 def test_same_seed_same_episode_and_batch_equals_singles(d, seed):
     """Reset twice with one seed: identical episodes. A vector env of two sub-envs reset with
     `seed` equals single envs reset with seed and seed + 1, step for step (within the first
@@ -109,9 +111,14 @@ def test_history_length_depends_on_h_max_not_duration(d):
     assert needed <= a._plant.hist.shape[0] < 2 * needed
 
 
-def _places(arrays: dict[str, np.ndarray], base: np.ndarray) -> dict[str, tuple[int, tuple[int, ...]]]:
+def _places(
+    arrays: dict[str, np.ndarray], base: np.ndarray
+) -> dict[str, tuple[int, tuple[int, ...]]]:
     start = base.__array_interface__["data"][0]
-    return {key: (array.__array_interface__["data"][0] - start, array.shape) for key, array in arrays.items()}
+    return {
+        key: (array.__array_interface__["data"][0] - start, array.shape)
+        for key, array in arrays.items()
+    }
 
 
 @settings(max_examples=40, **SETTINGS)
@@ -126,7 +133,10 @@ def test_every_step_returns_views_of_one_fresh_row_as_its_metadata_declares(d, s
     bases, first_places = [], None
     for _ in range(min(40, env.scenario.n_steps)):
         obs, _, terminated, truncated, info = env.step(random_action(env, rng))
-        arrays = {**{f"obs/{k}": v for k, v in obs.items()}, **{f"info/{k}": info[k] for k in ("truth", "residual", "error")}}
+        arrays = {
+            **{f"obs/{k}": v for k, v in obs.items()},
+            **{f"info/{k}": info[k] for k in ("truth", "residual", "error")},
+        }
         base = arrays["obs/t"].base
         assert all(array.base is base for array in arrays.values())
         assert all(base is not earlier for earlier in bases)  # made for this step

@@ -80,8 +80,14 @@ def test_held_input_is_right_continuous_and_integrates_its_levels():
     pi, pf = core.pack_plant(dataclass_with_dt(sc, 0.1), **capacity._asdict())
     row = pack_signals([signal], capacity, 1)[0]
     u, du, p0, p1 = (np.empty(1) for _ in range(4))
-    for s, level, integral in ((0.05, 0.0, 0.0), (0.1, 1.0, 0.0), (0.15, 1.0, 0.05),
-                               (0.3, 3.0, 0.2), (0.5, 3.0, 0.8), (-1.0, 0.0, 0.0)):
+    for s, level, integral in (
+        (0.05, 0.0, 0.0),
+        (0.1, 1.0, 0.0),
+        (0.15, 1.0, 0.05),
+        (0.3, 3.0, 0.2),
+        (0.5, 3.0, 0.8),
+        (-1.0, 0.0, 0.0),
+    ):
         core.input_value(row, s, s + 1.0, pi, pf, u, du)
         core.input_prefix(row, s, pi, pf, p0, p1)
         assert u[0] == level and du[0] == 0.0 and p0[0] == pytest.approx(integral, abs=1e-15)
@@ -126,8 +132,9 @@ def test_check_env_passes_and_make_works(files):
         check_env(env.unwrapped)
     unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ADVISORY)]
     assert not unexpected, unexpected
-    venv = gym.make_vec("delay_env/Recorded-v0", num_envs=3, scenario=files["model"],
-                        data=files["data"])
+    venv = gym.make_vec(
+        "delay_env/Recorded-v0", num_envs=3, scenario=files["model"], data=files["data"]
+    )
     assert isinstance(venv, RecordedVectorEnv)
     obs, infos = venv.reset(seed=0)
     assert venv.observation_space.contains(obs)
@@ -202,7 +209,9 @@ def test_a_gap_splits_the_data_into_episodes(files, tmp_path):
     segments = env.segments
     W = past_steps(env.model, 0.01)
     assert [(s.window, s.start, s.stop) for s in segments] == [
-        (0, W, gap.start), (gap.stop, gap.stop + W, len(table))]
+        (0, W, gap.start),
+        (gap.stop, gap.stop + W, len(table)),
+    ]
     lengths = []
     for expected in (0, 1, 0):
         obs, info = env.reset(seed=0)
@@ -238,8 +247,11 @@ def test_several_files_step_together_and_autoreset(files, tmp_path):
 def test_bad_actions_and_models_are_refused(files):
     env = RecordedEnv(files["model"], files["data"])
     env.reset(seed=0)
-    for bad, text in ((np.array([np.nan, 0.5]), "finite"), (np.array([2.0, 0.5]), "outside"),
-                      (np.zeros(3), "shape")):
+    for bad, text in (
+        (np.array([np.nan, 0.5]), "finite"),
+        (np.array([2.0, 0.5]), "outside"),
+        (np.zeros(3), "shape"),
+    ):
         with pytest.raises(ValueError, match=text):
             env.step(bad)
     with pytest.raises(ScenarioError) as info:
@@ -281,8 +293,11 @@ def test_the_model_s_time_varying_parts_are_read_on_the_data_axis(files):
     from delay_env.recorded import bind
 
     model = load_scenario(files["model"])
-    model = dataclasses.replace(model, params=model.params + (
-        delay_env.scenario_types.Param("w", kind="sine", mean=1.0, amplitude=0.1, omega=2.0),))
+    model = dataclasses.replace(
+        model,
+        params=model.params
+        + (delay_env.scenario_types.Param("w", kind="sine", mean=1.0, amplitude=0.1, omega=2.0),),
+    )
     rec = delay_env.recording.load_recording(files["data"], states=1, inputs=1)
     segment = find_segments(rec, model)[0][0]
     ep = bind(model, rec, segment)

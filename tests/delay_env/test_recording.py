@@ -43,7 +43,9 @@ def table(time: np.ndarray, **columns: np.ndarray) -> RawTable:
 
 def jittered_time(count: int, fraction: float, seed: int) -> np.ndarray:
     """k DT moved by up to ``fraction`` of a step, uniformly at random; the first stamp 0."""
-    time = np.arange(count) * DT + np.random.default_rng(seed).uniform(-fraction, fraction, count) * DT
+    time = (
+        np.arange(count) * DT + np.random.default_rng(seed).uniform(-fraction, fraction, count) * DT
+    )
     time[0] = 0.0
     return time
 
@@ -74,7 +76,14 @@ def test_on_grid_data_is_used_bit_for_bit(tmp_path):
 def test_derivatives_and_truth_on_the_grid():
     time = np.arange(6) * DT
     recording = resample(
-        table(time, x0=np.sin(time), xdot0=np.cos(time), u0=time, udot0=np.ones(6), truth_h=np.full(6, 0.7)),
+        table(
+            time,
+            x0=np.sin(time),
+            xdot0=np.cos(time),
+            u0=time,
+            udot0=np.ones(6),
+            truth_h=np.full(6, 0.7),
+        ),
         states=1,
         inputs=1,
         unknowns=["h", "k"],
@@ -142,15 +151,21 @@ def test_a_run_of_two_samples_is_a_straight_line():
     time = np.array([0.0, 0.012, 0.05, 0.06, 0.07, 0.08])
     recording = resample(table(time, x0=time**2, u0=time), states=1, inputs=1, dt=DT, hold=False)
     assert recording.resampled
-    np.testing.assert_array_equal(recording.missing, [False, False, True, True, True, False, False, False, False])
+    np.testing.assert_array_equal(
+        recording.missing, [False, False, True, True, True, False, False, False, False]
+    )
     assert recording.x[1, 0] == pytest.approx(0.012**2 * (0.01 / 0.012), rel=1e-12)
     np.testing.assert_allclose(recording.x[5:, 0], time[2:] ** 2, rtol=1e-12)
 
 
 def test_a_run_of_three_samples_is_a_parabola():
     time = np.array([0.0, 0.012, 0.021, 0.06, 0.07])
-    recording = resample(table(time, x0=time**2 - time, u0=time), states=1, inputs=1, dt=DT, hold=False)
-    np.testing.assert_array_equal(recording.missing, [False, False, False, True, True, True, False, False])
+    recording = resample(
+        table(time, x0=time**2 - time, u0=time), states=1, inputs=1, dt=DT, hold=False
+    )
+    np.testing.assert_array_equal(
+        recording.missing, [False, False, False, True, True, True, False, False]
+    )
     np.testing.assert_allclose(recording.x[1:3, 0], [0.01**2 - 0.01, 0.02**2 - 0.02], rtol=1e-12)
 
 
@@ -161,7 +176,9 @@ def test_a_gap_of_missing_rows_on_the_grid(tmp_path):
     time = np.arange(1000) * DT
     kept = np.ones(1000, bool)
     kept[500:520] = False
-    path = write_csv(tmp_path / "gap.csv", {"t": time[kept], "x0": np.sin(time[kept]), "u0": np.cos(time[kept])})
+    path = write_csv(
+        tmp_path / "gap.csv", {"t": time[kept], "x0": np.sin(time[kept]), "u0": np.cos(time[kept])}
+    )
     recording = load_recording(path, states=1, inputs=1)
     assert not recording.resampled and recording.samples == 1000 and recording.rows == 980
     np.testing.assert_array_equal(recording.missing, ~kept)
@@ -207,7 +224,9 @@ def test_incomplete_rows_still_tell_the_rate():
 def test_truth_is_interpolated_linearly():
     time = jittered_time(300, 0.05, seed=3)
     truth = 0.5 + 0.1 * time
-    recording = resample(table(time, x0=np.sin(time), u0=time, truth_h=truth), states=1, inputs=1, unknowns=["h"])
+    recording = resample(
+        table(time, x0=np.sin(time), u0=time, truth_h=truth), states=1, inputs=1, unknowns=["h"]
+    )
     np.testing.assert_allclose(recording.truth["h"], 0.5 + 0.1 * recording.t, rtol=0, atol=1e-12)
 
 
@@ -222,7 +241,9 @@ def piecewise_constant(time: np.ndarray, seed: int) -> np.ndarray:
 def test_a_piecewise_constant_input_is_detected_and_held():
     time = jittered_time(1000, 0.03, seed=5)
     steps = piecewise_constant(time, seed=6)
-    recording = resample(table(time, x0=np.sin(time), u0=steps, u1=np.sin(time)), states=1, inputs=2)
+    recording = resample(
+        table(time, x0=np.sin(time), u0=steps, u1=np.sin(time)), states=1, inputs=2
+    )
     np.testing.assert_array_equal(recording.hold, [True, False])
     latest = np.searchsorted(time, recording.t + 1e-9 * recording.dt, side="right") - 1
     np.testing.assert_array_equal(recording.u[:, 0], steps[latest])
@@ -272,7 +293,9 @@ def test_too_few_complete_samples():
     time = np.arange(5) * DT
     with pytest.raises(DataError) as caught:
         resample(table(time, x0=[1.0, np.nan, np.nan, np.nan, np.nan], u0=time), states=1, inputs=1)
-    expected = "made.csv: too few complete samples (1 complete grid points of 5; at least 2 are needed)"
+    expected = (
+        "made.csv: too few complete samples (1 complete grid points of 5; at least 2 are needed)"
+    )
     assert str(caught.value) == expected
     with pytest.raises(DataError, match="too few complete samples"):
         resample(table([0.0], x0=[1.0], u0=[1.0]), states=1, inputs=1)
@@ -307,14 +330,21 @@ def test_a_needed_column_missing_from_the_table():
     time = np.arange(5) * DT
     with pytest.raises(DataError) as caught:
         resample(table(time, x0=time), states=1, inputs=1)
-    assert str(caught.value) == "made.csv: column u0: missing (the model needs it; columns in the file: t, x0)"
+    assert (
+        str(caught.value)
+        == "made.csv: column u0: missing (the model needs it; columns in the file: t, x0)"
+    )
 
 
 def test_load_recording_passes_the_column_mapping(tmp_path):
     time = np.arange(20) * DT
-    path = write_csv(tmp_path / "named.csv", {"TimeStamp": time, "temperature": np.sin(time), "heater": time})
+    path = write_csv(
+        tmp_path / "named.csv", {"TimeStamp": time, "temperature": np.sin(time), "heater": time}
+    )
     recording = load_recording(
         path, states=1, inputs=1, columns={"t": "TimeStamp", "x0": "temperature", "u0": "heater"}
     )
     np.testing.assert_array_equal(recording.x[:, 0], np.sin(time))
-    assert read_table(path, needed=["x0"], columns={"x0": "temperature", "t": "TimeStamp"}).columns.keys() == {"x0"}
+    assert read_table(
+        path, needed=["x0"], columns={"x0": "temperature", "t": "TimeStamp"}
+    ).columns.keys() == {"x0"}

@@ -101,8 +101,11 @@ def test_a_file_over_the_size_cap_is_refused_unread(tmp_path, monkeypatch):
 
 
 # -- actions and the vector env ---------------------------------------------------------------
-@pytest.mark.parametrize("bad", [np.array([1.0 + 0.5j]), np.array([True]), [True], ["1.0"]],
-                         ids=["complex", "bool-array", "bool-list", "string"])
+@pytest.mark.parametrize(
+    "bad",
+    [np.array([1.0 + 0.5j]), np.array([True]), [True], ["1.0"]],
+    ids=["complex", "bool-array", "bool-list", "string"],
+)
 def test_a_complex_boolean_or_text_action_is_refused_like_a_nan(bad):
     env = gym.make("delay_env/Example1-v0").unwrapped
     env.reset(seed=0)

@@ -473,9 +473,7 @@ def test_to_dict_of_a_masked_scenario_hides_the_truth():
     masked = load_scenario(base()).masked()
     d = scenario_to_dict(masked)
     # a hidden parameter has no value to write (a model's unknown); a hidden kernel weight NaN
-    assert "h" not in d["params"] and all(
-        math.isnan(v) for v in d["kernels"][0]["weight"]["value"]
-    )
+    assert "h" not in d["params"] and all(math.isnan(v) for v in d["kernels"][0]["weight"]["value"])
     assert d["params"]["a"] == -1.0
     assert error_of(d).where.startswith("kernels[0].weight.value")
 

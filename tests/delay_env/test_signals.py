@@ -46,8 +46,13 @@ INPUTS = {
         "omega": [[1.1, 3.7], [0.4, 2.9]],
         "phase": [[0.0, 0.5], [1.0, -2.0]],
     },
-    "smooth_random": {"kind": "smooth_random", "amplitude": [1.0, 2.5], "components": 6,
-                      "omega_min": 0.3, "omega_max": 2.2},
+    "smooth_random": {
+        "kind": "smooth_random",
+        "amplitude": [1.0, 2.5],
+        "components": 6,
+        "omega_min": 0.3,
+        "omega_max": 2.2,
+    },
     "piecewise_constant": {"kind": "piecewise_constant", "amplitude": [1.0, 0.4], "hold": 0.37},
 }
 

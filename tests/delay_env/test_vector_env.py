@@ -53,8 +53,6 @@ def mixed_blowup_dict() -> dict:
     }
 
 
-
-
 def actions_for(space, rng):
     return rng.uniform(space.low, space.high)
 
@@ -88,8 +86,9 @@ def compare_with_singles(scenario, num_envs, seed, steps, *, divergence_bound=No
                 assert infos["_model"][i]
                 assert np.array_equal(infos["model"][i]["guess"], info["model"]["guess"])
                 t = np.linspace(-1.0, 1.0, 7)
-                assert np.array_equal(infos["model"][i]["input"].value(t),
-                                      info["model"]["input"].value(t))
+                assert np.array_equal(
+                    infos["model"][i]["input"].value(t), info["model"]["input"].value(t)
+                )
                 r, term, trunc = 0.0, False, False
                 assert np.isnan(infos["error"][i]).all()
             else:
@@ -99,7 +98,8 @@ def compare_with_singles(scenario, num_envs, seed, steps, *, divergence_bound=No
                 for key in ("truth", "residual", "error"):
                     assert np.array_equal(infos[key][i], info[key], equal_nan=True), key
                 assert bool(infos.get("diverged", np.zeros(num_envs, bool))[i]) == bool(
-                    info.get("diverged", False))
+                    info.get("diverged", False)
+                )
             for key in o:
                 assert np.array_equal(obs[key][i], o[key]), key
             assert rewards[i] == r
@@ -238,12 +238,15 @@ def test_vector_bad_action_with_noise_changes_nothing():
         assert np.array_equal(oa["x"], ob["x"]) and np.array_equal(oa["xdot"], ob["xdot"])
 
 
-@pytest.mark.parametrize("bad, names", [
-    ("first", "sub-env 0: action.0. .h1. is inf"),
-    pytest.param("nan", "sub-env 2: action.0. .h1. is nan"),
-    pytest.param("below", "sub-env 1: action.1. .h2. = -1.0 is outside"),
-    ("shape", "shape"),
-])
+@pytest.mark.parametrize(
+    "bad, names",
+    [
+        ("first", "sub-env 0: action.0. .h1. is inf"),
+        pytest.param("nan", "sub-env 2: action.0. .h1. is nan"),
+        pytest.param("below", "sub-env 1: action.1. .h2. = -1.0 is outside"),
+        ("shape", "shape"),
+    ],
+)
 def test_vector_bad_action_message_names_the_sub_env(bad, names):
     venv = gym.make_vec("delay_env/DelayID-v0", num_envs=3, scenario=example2_dict(1.0))
     venv.reset(seed=1)

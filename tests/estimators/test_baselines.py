@@ -16,12 +16,13 @@ from estimators.base import NotApplicable, estimator_class
 from estimators.checks import BATCH, CHECKS, STEPS, CheckCase, applicable_case, check_cases
 from estimators.runner import run_batch
 
-BASELINES = ["gradient", "adaptive_identifier", "multi_delay", "least_squares",
-             "cross_correlation"]
+BASELINES = ["gradient", "adaptive_identifier", "multi_delay", "least_squares", "cross_correlation"]
 
 #: x' = a x + b u(t - h): one input delay, everything else known
 INPUT_DELAY = {
-    "name": "input_delay", "dt": 0.01, "duration": 10.0,
+    "name": "input_delay",
+    "dt": 0.01,
+    "duration": 10.0,
     "params": {"a": -1.0, "b": 1.0, "h": 0.5},
     "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
     "input": {"kind": "smooth_random", "amplitude": 1.0, "omega_min": 0.5, "omega_max": 3.0},
@@ -31,13 +32,17 @@ INPUT_DELAY = {
 
 #: x' = a x + b u(t - 0.4): a pole and a gain, known delay
 POLE_GAIN = {
-    "name": "pole_gain", "dt": 0.01, "duration": 10.0,
+    "name": "pole_gain",
+    "dt": 0.01,
+    "duration": 10.0,
     "params": {"a": -1.0, "b": 2.0, "h": 0.4},
     "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
     "input": {"kind": "smooth_random", "amplitude": 1.0, "omega_min": 0.3, "omega_max": 3.0},
     "initial": {"past": [0.0], "x0": [0.5]},
-    "unknown": {"a": {"guess": -0.3, "min": -3.0, "max": 0.0},
-                "b": {"guess": 1.0, "min": 0.0, "max": 4.0}},
+    "unknown": {
+        "a": {"guess": -0.3, "min": -3.0, "max": 0.0},
+        "b": {"guess": 1.0, "min": 0.0, "max": 4.0},
+    },
 }
 
 
@@ -69,9 +74,15 @@ def _record(sc, seed: int = 3) -> CheckCase:
 
 @pytest.fixture(scope="module")
 def cases():
-    extra = load_scenario(with_changes(INPUT_DELAY, name="check_input_delay", duration=1.0,
-                                       params={"b": 2.0, "h": 0.3},
-                                       unknown={"h": {"guess": 0.2, "min": 0.0, "max": 0.6}}))
+    extra = load_scenario(
+        with_changes(
+            INPUT_DELAY,
+            name="check_input_delay",
+            duration=1.0,
+            params={"b": 2.0, "h": 0.3},
+            unknown={"h": {"guess": 0.2, "min": 0.0, "max": 0.6}},
+        )
+    )
     return check_cases() + [_record(extra)]
 
 
@@ -135,29 +146,52 @@ def test_least_squares_fits_a_parameter_and_a_delay_without_xdot():
 
 
 def test_cross_correlation_finds_an_input_delay_off_the_grid():
-    sc = with_changes(INPUT_DELAY, params={"h": 0.537},
-                      input={"kind": "piecewise_constant", "amplitude": 1.0, "hold": 0.5})
+    sc = with_changes(
+        INPUT_DELAY,
+        params={"h": 0.537},
+        input={"kind": "piecewise_constant", "amplitude": 1.0, "hold": 0.5},
+    )
     batch = run_batch(sc, "cross_correlation", 3)
     _assert_converged(batch)
 
 
 # -- not applicable -------------------------------------------------------------------------
-@pytest.mark.parametrize("name,scenario,reason", [
-    ("gradient", "example1", "no input"),
-    ("gradient", "example2", "single input delay"),
-    ("cross_correlation", "example3", "no input"),
-    ("gradient", with_changes(INPUT_DELAY, input={"kind": "piecewise_constant",
-                                                  "amplitude": 1.0, "hold": 0.5}),
-     "differentiable input"),
-    ("cross_correlation", with_changes(INPUT_DELAY, terms=[
-        {"delay": 0.0, "A": [["a"]]}, {"delay": "h", "A": [[0.5]], "B": [["b"]]}]),
-     "delays the state"),
-    ("adaptive_identifier", "example1", "unknown delays"),
-    ("multi_delay", POLE_GAIN, "no unknown delay"),
-    ("multi_delay", with_changes(POLE_GAIN, unknown={
-        "b": {"guess": 1.0, "min": 0.0, "max": 4.0},
-        "h": {"guess": 0.3, "min": 0.0, "max": 1.0}}), "unknown"),
-])
+@pytest.mark.parametrize(
+    "name,scenario,reason",
+    [
+        ("gradient", "example1", "no input"),
+        ("gradient", "example2", "single input delay"),
+        ("cross_correlation", "example3", "no input"),
+        (
+            "gradient",
+            with_changes(
+                INPUT_DELAY, input={"kind": "piecewise_constant", "amplitude": 1.0, "hold": 0.5}
+            ),
+            "differentiable input",
+        ),
+        (
+            "cross_correlation",
+            with_changes(
+                INPUT_DELAY,
+                terms=[{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "A": [[0.5]], "B": [["b"]]}],
+            ),
+            "delays the state",
+        ),
+        ("adaptive_identifier", "example1", "unknown delays"),
+        ("multi_delay", POLE_GAIN, "no unknown delay"),
+        (
+            "multi_delay",
+            with_changes(
+                POLE_GAIN,
+                unknown={
+                    "b": {"guess": 1.0, "min": 0.0, "max": 4.0},
+                    "h": {"guess": 0.3, "min": 0.0, "max": 1.0},
+                },
+            ),
+            "unknown",
+        ),
+    ],
+)
 def test_not_applicable_says_why(name, scenario, reason):
     sc = load_scenario(scenario)
     venv = DelayIdVectorEnv(1, dataclasses.replace(sc, duration=0.1))
@@ -166,15 +200,18 @@ def test_not_applicable_says_why(name, scenario, reason):
         estimators.make(name).reset(list(infos["model"]))
 
 
-@pytest.mark.parametrize("name,params", [
-    ("gradient", {"gain": -1.0}),
-    ("adaptive_identifier", {"G": [[1.0]]}),
-    ("adaptive_identifier", {"law": "newton"}),
-    ("multi_delay", {"m": 1}),
-    ("multi_delay", {"readout": "mean"}),
-    ("least_squares", {"grid": 1}),
-    ("cross_correlation", {"window": 0.0}),
-])
+@pytest.mark.parametrize(
+    "name,params",
+    [
+        ("gradient", {"gain": -1.0}),
+        ("adaptive_identifier", {"G": [[1.0]]}),
+        ("adaptive_identifier", {"law": "newton"}),
+        ("multi_delay", {"m": 1}),
+        ("multi_delay", {"readout": "mean"}),
+        ("least_squares", {"grid": 1}),
+        ("cross_correlation", {"window": 0.0}),
+    ],
+)
 def test_bad_parameters_are_refused_at_reset(name, params):
     venv = DelayIdVectorEnv(1, short("example1", 0.1))
     _, infos = venv.reset(seed=0)

@@ -22,8 +22,17 @@ def test_run_json_contract(capsys):
     code, out, err = _run(capsys, "run", "example1", "--estimator", "algorithm_a", "--json")
     assert code == 0, err
     result = json.loads(out)
-    for key in ("scenario", "estimator", "seed", "unknowns", "truth", "estimate", "abs_error",
-                "t_converged", "files"):
+    for key in (
+        "scenario",
+        "estimator",
+        "seed",
+        "unknowns",
+        "truth",
+        "estimate",
+        "abs_error",
+        "t_converged",
+        "files",
+    ):
         assert key in result
     assert result["scenario"] == "example1" and result["unknowns"] == ["h"]
     assert result["truth"] == [1.0]
@@ -34,8 +43,18 @@ def test_run_json_contract(capsys):
 
 
 def test_run_set_and_guess(capsys):
-    code, out, err = _run(capsys, "run", "example1", "--set", "gain=0.3",
-                          "--set", "discretization=explicit", "--guess", "h=1.2", "--json")
+    code, out, err = _run(
+        capsys,
+        "run",
+        "example1",
+        "--set",
+        "gain=0.3",
+        "--set",
+        "discretization=explicit",
+        "--guess",
+        "h=1.2",
+        "--json",
+    )
     assert code == 0, err
     result = json.loads(out)
     assert result["params"]["gain"] == 0.3 and result["params"]["discretization"] == "explicit"
@@ -57,24 +76,29 @@ def test_t_converged_follows_the_design_definition(capsys):
 
     from estimators.runner import run_batch
 
-    b = run_batch("example1", "algorithm_a", [0], params={"gain": 0.3, "discretization": "explicit"})
+    b = run_batch(
+        "example1", "algorithm_a", [0], params={"gain": 0.3, "discretization": "explicit"}
+    )
     tol = max(0.01 * 1.0, 0.001 * 2.0)
     inside = np.abs(b.estimates[:, 0, 0] - 1.0) <= tol
     last_out = np.flatnonzero(~inside)[-1]
     assert b.t_converged()[0] == pytest.approx(b.times[last_out + 1])
 
 
-@pytest.mark.parametrize("argv, what", [
-    (["run", "nope"], "nope"),
-    (["run", "missing.toml"], "missing.toml"),
-    (["run", "example1", "--estimator", "nope"], "nope"),
-    (["run", "example1", "--set", "gian=1"], "gian"),
-    (["run", "example1", "--set", "novalue"], "novalue"),
-    (["run", "example1", "--guess", "q=1"], "q"),
-    (["run", "example1", "--guess", "h=9"], "h"),
-    (["run", "example1", "--set", "gain=-1"], "gain"),
-    (["check", "nope"], "nope"),
-])
+@pytest.mark.parametrize(
+    "argv, what",
+    [
+        (["run", "nope"], "nope"),
+        (["run", "missing.toml"], "missing.toml"),
+        (["run", "example1", "--estimator", "nope"], "nope"),
+        (["run", "example1", "--set", "gian=1"], "gian"),
+        (["run", "example1", "--set", "novalue"], "novalue"),
+        (["run", "example1", "--guess", "q=1"], "q"),
+        (["run", "example1", "--guess", "h=9"], "h"),
+        (["run", "example1", "--set", "gain=-1"], "gain"),
+        (["check", "nope"], "nope"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, what):
     code, out, err = _run(capsys, *argv)
     assert code == 2
@@ -85,7 +109,9 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, what):
 
 def test_malformed_scenario_file(tmp_path, capsys):
     bad = tmp_path / "plant.toml"
-    bad.write_text('name = "p"\ndt = 0.01\nduration = 1.0\n[[terms]]\ndelay = 0.0\nA = [[1, 2, 3]]\n')
+    bad.write_text(
+        'name = "p"\ndt = 0.01\nduration = 1.0\n[[terms]]\ndelay = 0.0\nA = [[1, 2, 3]]\n'
+    )
     code, out, err = _run(capsys, "run", str(bad))
     assert code == 2
     assert "plant.toml" in err and "terms[0].A" in err
@@ -102,8 +128,15 @@ def test_unwritable_log_dir(tmp_path, capsys):
 def test_list_names_scenarios_and_estimators(capsys):
     code, out, err = _run(capsys, "list")
     assert code == 0
-    for name in ("example1", "example2", "example3", "algorithm_a", "algorithm_b",
-                 "algorithm_c", "distributed"):
+    for name in (
+        "example1",
+        "example2",
+        "example3",
+        "algorithm_a",
+        "algorithm_b",
+        "algorithm_c",
+        "distributed",
+    ):
         assert name in out
 
 
@@ -119,7 +152,7 @@ def test_run_warns_before_a_non_identifiable_scenario(tmp_path, capsys):
     flat.write_text(
         'name = "flat"\ndt = 0.01\nduration = 2.0\n[params]\na = -1.0\nh = 0.5\n'
         '[[terms]]\ndelay = 0.0\nA = [["a"]]\n[[terms]]\ndelay = "h"\nA = [[0.5]]\n'
-        '[initial]\npast = [0.0]\nx0 = [0.0]\n[unknown]\nh = { guess = 0.4, min = 0.0, max = 1.0 }\n'
+        "[initial]\npast = [0.0]\nx0 = [0.0]\n[unknown]\nh = { guess = 0.4, min = 0.0, max = 1.0 }\n"
     )
     code, out, err = _run(capsys, "run", str(flat))
     assert code == 0
@@ -127,8 +160,13 @@ def test_run_warns_before_a_non_identifiable_scenario(tmp_path, capsys):
 
 
 def test_demo_writes_runs_and_says_how_to_open(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "estimators.cli", "demo"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "estimators.cli", "demo"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     runs = sorted((tmp_path / "runs").iterdir())
     assert {p.suffix for p in runs} == {".rrd", ".mcap"}

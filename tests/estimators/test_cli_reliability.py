@@ -20,19 +20,25 @@ def _run(capsys, *argv):
     return code, out, err
 
 
-@pytest.mark.parametrize("argv, text", [
-    (["run", "example1", "--seed", "-1"], "--seed"),
-    (["run", "example1", "--seed", "x"], "--seed"),
-    (["run", "example1", "--set", "gain=abc"], "--set gain='abc'"),
-    (["run", "example1", "--set", "gain=true"], "gain must be"),
-    (["run", "example1", "--set", "residual_filter=abc"], "residual_filter must be"),
-    (["run", "example1", "--set", "savgol_order=2.5"], "savgol_order must be an integer"),
-    (["run", "example1", "--set", "nosuch=1"], "unknown parameter"),
-    (["run", "example1", "--guess", "h=abc"], "--guess h='abc'"),
-    (["run", "example1", "--estimator", "nosuch"], "unknown estimator"),
-    (["fit", "x.csv", "--model", "example1", "--seed", "-3"], "--seed"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--out", "o", "--seeds", "x"], "--seeds"),
-])
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["run", "example1", "--seed", "-1"], "--seed"),
+        (["run", "example1", "--seed", "x"], "--seed"),
+        (["run", "example1", "--set", "gain=abc"], "--set gain='abc'"),
+        (["run", "example1", "--set", "gain=true"], "gain must be"),
+        (["run", "example1", "--set", "residual_filter=abc"], "residual_filter must be"),
+        (["run", "example1", "--set", "savgol_order=2.5"], "savgol_order must be an integer"),
+        (["run", "example1", "--set", "nosuch=1"], "unknown parameter"),
+        (["run", "example1", "--guess", "h=abc"], "--guess h='abc'"),
+        (["run", "example1", "--estimator", "nosuch"], "unknown estimator"),
+        (["fit", "x.csv", "--model", "example1", "--seed", "-3"], "--seed"),
+        (
+            ["compare", "example1", "--estimator", "algorithm_a", "--out", "o", "--seeds", "x"],
+            "--seeds",
+        ),
+    ],
+)
 def test_every_bad_option_is_one_line_naming_it(capsys, argv, text, warm):
     code, out, err = _run_exit(capsys, argv)
     assert code == 2 and out == ""
@@ -55,7 +61,12 @@ def test_a_broken_pipe_ends_quietly():
         pytest.skip("no head command")
     proc = subprocess.run(
         f"set -o pipefail; '{sys.executable}' -m estimators.cli check example1 | head -1",
-        shell=True, executable="/bin/bash", capture_output=True, text=True, timeout=600)
+        shell=True,
+        executable="/bin/bash",
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "Error" not in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stdout.strip()
@@ -110,8 +121,11 @@ def test_ray_runs_as_many_cells_at_once_as_asked():
 
     from estimators.compare import _run_ray, build_cells, start_local_ray
 
-    cells = build_cells(["example1"], [("algorithm_a", {}), ("algorithm_b", {}),
-                                       ("algorithm_c", {}), ("gradient", {})], 2)
+    cells = build_cells(
+        ["example1"],
+        [("algorithm_a", {}), ("algorithm_b", {}), ("algorithm_c", {}), ("gradient", {})],
+        2,
+    )
 
     def most_in_flight(results) -> int:
         spans = sorted(r["span"] for r in results)
@@ -193,13 +207,25 @@ def test_a_write_error_in_fit_and_compare_keeps_the_results(tmp_path, capsys, mo
     case = CASES["fopdt_delay"]
     model = case.write_model(tmp_path / "model.toml")
     data = case.write_csv(tmp_path / "run.csv", ts=0.1)
-    code, out, err = _run(capsys, "fit", data, "--model", model, "--json", "--log-dir",
-                          tmp_path / "logs")
+    code, out, err = _run(
+        capsys, "fit", data, "--model", model, "--json", "--log-dir", tmp_path / "logs"
+    )
     assert code == 1, err
     assert json.loads(out)["estimate"]
     assert "cannot write" in err and ".mcap" in err and len(err.strip().splitlines()) == 1
-    code, out, err = _run(capsys, "compare", "example1", "--estimator", "algorithm_a",
-                          "--seeds", 2, "--out", tmp_path / "cmp", "--log-dir", tmp_path / "cl")
+    code, out, err = _run(
+        capsys,
+        "compare",
+        "example1",
+        "--estimator",
+        "algorithm_a",
+        "--seeds",
+        2,
+        "--out",
+        tmp_path / "cmp",
+        "--log-dir",
+        tmp_path / "cl",
+    )
     assert code == 1
     assert "algorithm_a" in out and (tmp_path / "cmp" / "results.csv").is_file()
     assert "cannot write" in err and ".mcap" in err

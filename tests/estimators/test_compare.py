@@ -24,7 +24,9 @@ from estimators.compare import (
 from estimators.figures import FIGURES, add_figures_parser
 
 INPUT_DELAY = {
-    "name": "input_delay", "dt": 0.01, "duration": 2.0,
+    "name": "input_delay",
+    "dt": 0.01,
+    "duration": 2.0,
     "params": {"a": -1.0, "b": 1.0, "h": 0.5},
     "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
     "input": {"kind": "smooth_random", "amplitude": 1.0, "omega_min": 0.5, "omega_max": 3.0},
@@ -81,8 +83,11 @@ def test_not_applicable_cells_are_marked(small_table):
 
 def test_metrics_are_the_batch_metrics(small_table):
     t = small_table
-    g = t[(t["scenario"] == "input_delay") & (t["estimator"] == "gradient")
-          & (t["overrides"] == '{"measurement.noise_std": 0.0}')]
+    g = t[
+        (t["scenario"] == "input_delay")
+        & (t["estimator"] == "gradient")
+        & (t["overrides"] == '{"measurement.noise_std": 0.0}')
+    ]
     assert (g["final_error"] == g["final_error_h"]).all()
     np.testing.assert_allclose(g["abs_error_h"], np.abs(g["estimate_h"] - g["truth_h"]))
     np.testing.assert_allclose(g["final_error_h"], g["abs_error_h"] / 1.5)
@@ -101,8 +106,13 @@ def test_ray_gives_identical_rows(small_table):
 
 
 def test_estimator_grid_collapses_for_estimators_without_the_parameter():
-    t = compare([example1(0.5)], ["algorithm_a", "least_squares"], [3],
-                grid={"rate": [0.5, 1.0], "method": ["euler"]}, progress=False)
+    t = compare(
+        [example1(0.5)],
+        ["algorithm_a", "least_squares"],
+        [3],
+        grid={"rate": [0.5, 1.0], "method": ["euler"]},
+        progress=False,
+    )
     a = t[t["estimator"] == "algorithm_a"]
     assert sorted(a["params"].map(lambda s: json.loads(s)["rate"])) == [0.5, 1.0]
     assert len(t[t["estimator"] == "least_squares"]) == 1
@@ -111,8 +121,7 @@ def test_estimator_grid_collapses_for_estimators_without_the_parameter():
 
 def test_outputs(tmp_path):
     out = tmp_path / "res"
-    t = compare([example1(0.5)], ["algorithm_a", "adaptive_identifier"], 2, out=out,
-                progress=False)
+    t = compare([example1(0.5)], ["algorithm_a", "adaptive_identifier"], 2, out=out, progress=False)
     for name in ("results.csv", "results.parquet", "summary.md"):
         assert (out / name).is_file()
     back = pd.read_parquet(out / "results.parquet")
@@ -156,11 +165,26 @@ def test_cli_compare_json(tmp_path, capsys):
         'name = "input_delay"\ndt = 0.01\nduration = 1.0\n[params]\na = -1.0\nb = 1.0\nh = 0.5\n'
         '[[terms]]\ndelay = 0.0\nA = [["a"]]\n[[terms]]\ndelay = "h"\nB = [["b"]]\n'
         '[input]\nkind = "smooth_random"\namplitude = 1.0\n[initial]\npast = [0.0]\nx0 = [0.0]\n'
-        '[unknown]\nh = { guess = 0.3, min = 0.0, max = 1.5 }\n'
+        "[unknown]\nh = { guess = 0.3, min = 0.0, max = 1.5 }\n"
     )
-    code = _cli(["compare", str(path), "--estimator", "gradient", "cross_correlation",
-                 "--seeds", "2", "--set", "gradient.gain=4", "--grid", "window=2,5",
-                 "--out", str(tmp_path / "out"), "--json"])
+    code = _cli(
+        [
+            "compare",
+            str(path),
+            "--estimator",
+            "gradient",
+            "cross_correlation",
+            "--seeds",
+            "2",
+            "--set",
+            "gradient.gain=4",
+            "--grid",
+            "window=2,5",
+            "--out",
+            str(tmp_path / "out"),
+            "--json",
+        ]
+    )
     assert code == 0
     result = json.loads(capsys.readouterr().out)
     assert result["rows"] == 2 + 2 * 2
@@ -169,20 +193,42 @@ def test_cli_compare_json(tmp_path, capsys):
     assert (tmp_path / "out" / "results.parquet").is_file()
 
 
-@pytest.mark.parametrize("argv,where", [
-    (["compare", "example1", "--estimator", "nope", "--out", "X"], "--estimator nope"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--seeds", "0", "--out", "X"],
-     "--seeds 0"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--set", "gain", "--out", "X"],
-     "--set 'gain'"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--set", "gian=1", "--out", "X"],
-     "--set gian=1"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--grid", "gain=", "--out", "X"],
-     "--grid gain="),
-    (["compare", "missing.toml", "--estimator", "algorithm_a", "--out", "X"], "missing.toml"),
-    (["compare", "example1", "--estimator", "algorithm_a", "--set",
-      "algorithm_a.nope=1", "--out", "X"], "algorithm_a has no parameter"),
-])
+@pytest.mark.parametrize(
+    "argv,where",
+    [
+        (["compare", "example1", "--estimator", "nope", "--out", "X"], "--estimator nope"),
+        (
+            ["compare", "example1", "--estimator", "algorithm_a", "--seeds", "0", "--out", "X"],
+            "--seeds 0",
+        ),
+        (
+            ["compare", "example1", "--estimator", "algorithm_a", "--set", "gain", "--out", "X"],
+            "--set 'gain'",
+        ),
+        (
+            ["compare", "example1", "--estimator", "algorithm_a", "--set", "gian=1", "--out", "X"],
+            "--set gian=1",
+        ),
+        (
+            ["compare", "example1", "--estimator", "algorithm_a", "--grid", "gain=", "--out", "X"],
+            "--grid gain=",
+        ),
+        (["compare", "missing.toml", "--estimator", "algorithm_a", "--out", "X"], "missing.toml"),
+        (
+            [
+                "compare",
+                "example1",
+                "--estimator",
+                "algorithm_a",
+                "--set",
+                "algorithm_a.nope=1",
+                "--out",
+                "X",
+            ],
+            "algorithm_a has no parameter",
+        ),
+    ],
+)
 def test_cli_bad_arguments_exit_2_with_one_line(argv, where, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert _cli(argv) == 2

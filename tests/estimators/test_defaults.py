@@ -82,8 +82,11 @@ CONVERGES = [
 ]
 
 
-@pytest.mark.parametrize("name, estimator, duration, deadline, bound", CONVERGES,
-                         ids=[f"{c[0]}-{c[1]}" for c in CONVERGES])
+@pytest.mark.parametrize(
+    "name, estimator, duration, deadline, bound",
+    CONVERGES,
+    ids=[f"{c[0]}-{c[1]}" for c in CONVERGES],
+)
 def test_defaults_converge(name, estimator, duration, deadline, bound):
     t, error = run_case(name, estimator, duration)
     assert_converges(t, error, deadline, bound)
@@ -92,19 +95,37 @@ def test_defaults_converge(name, estimator, duration, deadline, bound):
 # -- where the defaults fail: strict xfails with the diagnosis, and what works instead --------
 
 
-
 NOISY_CASES = {
     # name: (episode seconds, seeds, deadline s, what the reason says)
-    "quality_no_xdot_noisy": (None, 4, 8.0, dict(
-        std="4e-4", rel="1e-3", xdot_std="0.057", xdot_rel="11%", chatter="0.0017",
-        late="median t_converged 0.77 s over 20 seeds, but seeds 2 and 3 only settle at 6.5 "
-             "and 14.7 s of 15 s",
-        working="20 of 20 seeds by 2.8 s (median 1.2 s)")),
-    "family_no_xdot_noisy": (8.0, 5, 4.0, dict(
-        std="0.002", rel="0.6%", xdot_std="0.28", xdot_rel="54%", chatter="0.0034",
-        late="19 of 20 seeds end inside, but the 20-seed median t_converged is 14.6 s of 15 s",
-        working="20 of 20 seeds, median t_converged 1.6 s (seeds 0-4 by 3.0 s in 8 s "
-                "episodes)")),
+    "quality_no_xdot_noisy": (
+        None,
+        4,
+        8.0,
+        dict(
+            std="4e-4",
+            rel="1e-3",
+            xdot_std="0.057",
+            xdot_rel="11%",
+            chatter="0.0017",
+            late="median t_converged 0.77 s over 20 seeds, but seeds 2 and 3 only settle at 6.5 "
+            "and 14.7 s of 15 s",
+            working="20 of 20 seeds by 2.8 s (median 1.2 s)",
+        ),
+    ),
+    "family_no_xdot_noisy": (
+        8.0,
+        5,
+        4.0,
+        dict(
+            std="0.002",
+            rel="0.6%",
+            xdot_std="0.28",
+            xdot_rel="54%",
+            chatter="0.0034",
+            late="19 of 20 seeds end inside, but the 20-seed median t_converged is 14.6 s of 15 s",
+            working="20 of 20 seeds, median t_converged 1.6 s (seeds 0-4 by 3.0 s in 8 s episodes)",
+        ),
+    ),
 }
 
 
@@ -142,8 +163,10 @@ def test_no_xdot_noisy_slower_rate(name):
 
 # -- the command line on the paper's built-in examples -----------------------------------------
 
-@pytest.mark.parametrize("example, deadline", [("example1", 3.0), ("example2", 6.0),
-                                               ("example3", 4.0)])
+
+@pytest.mark.parametrize(
+    "example, deadline", [("example1", 3.0), ("example2", 6.0), ("example3", 4.0)]
+)
 def test_cli_run_converges(example, deadline, capsys):
     code = cli.main(["run", example, "--estimator", "algorithm_a", "--json"])
     out = capsys.readouterr().out

@@ -24,14 +24,24 @@ def test_the_example_data_are_the_independent_solution():
     table = pd.read_csv(EXAMPLES / "run1.csv")
     assert list(table.columns) == list(expected)
     for name, values in expected.items():
-        np.testing.assert_allclose(table[name].to_numpy(), values, rtol=5e-6, atol=1e-9,
-                                   err_msg=name)
+        np.testing.assert_allclose(
+            table[name].to_numpy(), values, rtol=5e-6, atol=1e-9, err_msg=name
+        )
     assert case.truth == TRUTH
 
 
 def test_the_readme_command_finds_the_delays(tmp_path, capsys):
-    code = main(["fit", str(EXAMPLES / "run1.csv"), "--model", str(EXAMPLES / "plant.toml"),
-                 "--log-dir", str(tmp_path), "--json"])
+    code = main(
+        [
+            "fit",
+            str(EXAMPLES / "run1.csv"),
+            "--model",
+            str(EXAMPLES / "plant.toml"),
+            "--log-dir",
+            str(tmp_path),
+            "--json",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert out["estimator"] == "algorithm_c" and out["samples"] == 3001 and out["missing"] == 0

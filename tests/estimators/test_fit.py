@@ -34,8 +34,10 @@ def data(tmp_path_factory):
     files = {}
     for name in ("state_input", "fopdt_joint"):
         case = CASES[name]
-        files[name] = (case.write_model(folder / f"{name}.toml"),
-                       str(case.write_csv(folder / f"{name}.csv", ts=0.01)))
+        files[name] = (
+            case.write_model(folder / f"{name}.toml"),
+            str(case.write_csv(folder / f"{name}.csv", ts=0.01)),
+        )
     return folder, files
 
 
@@ -71,10 +73,24 @@ def test_default_estimator_follows_the_data():
 
     def recording(xdot, hold):
         S = 4
-        return Recording(source="x", dt=0.1, x=np.zeros((S, 1)), xdot=xdot, u=np.zeros((S, 1)),
-                         udot=None, truth={}, missing=np.zeros(S, bool), hold=np.array([hold]),
-                         rows=S, resampled=False, jitter=0.0, t0=0.0, start="0",
-                         noise=np.zeros(1), meta={})
+        return Recording(
+            source="x",
+            dt=0.1,
+            x=np.zeros((S, 1)),
+            xdot=xdot,
+            u=np.zeros((S, 1)),
+            udot=None,
+            truth={},
+            missing=np.zeros(S, bool),
+            hold=np.array([hold]),
+            rows=S,
+            resampled=False,
+            jitter=0.0,
+            t0=0.0,
+            start="0",
+            noise=np.zeros(1),
+            meta={},
+        )
 
     assert default_estimator(model, recording(None, False)) == "algorithm_c"
     assert default_estimator(model, recording(np.zeros((4, 1)), True)) == "algorithm_c"
@@ -118,17 +134,27 @@ def test_a_gap_holds_the_estimate_and_the_fit_goes_on(data, tmp_path, capsys):
     table = table.drop(index=range(1520, 1560))  # and 40 missing rows
     path = tmp_path / "gap.csv"
     table.to_csv(path, index=False, float_format="%.17g")
-    code, out, err = _run(capsys, "fit", path, "--model", model, "--estimator", "algorithm_a",
-                          "--json", "--log-dir", tmp_path / "logs")
+    code, out, err = _run(
+        capsys,
+        "fit",
+        path,
+        "--model",
+        model,
+        "--estimator",
+        "algorithm_a",
+        "--json",
+        "--log-dir",
+        tmp_path / "logs",
+    )
     assert code == 0, err
     result = json.loads(out)
     assert result["missing"] == 60 and result["segments"] == 2
     np.testing.assert_allclose(result["estimate"], [1.23, 0.67], atol=2e-3)
     fit = estimators.fit(path, model, "algorithm_a", analyse=False)
     W = 161  # the recorded past of the next stretch: ceil(h_max / dt) + 1 = ceil(1.6 / 0.01) + 1
-    hold = fit.estimates[1499:1560 + W + 1]  # the gap, then that recorded past
+    hold = fit.estimates[1499 : 1560 + W + 1]  # the gap, then that recorded past
     assert np.all(hold == hold[0]) and np.all(np.isfinite(hold))
-    assert np.any(fit.estimates[1560 + W + 1:1560 + W + 20] != hold[0])  # and it goes on
+    assert np.any(fit.estimates[1560 + W + 1 : 1560 + W + 20] != hold[0])  # and it goes on
     logs = [f for f in result["files"] if f.endswith(".mcap")]
     assert len(logs) == 2  # one episode per stretch
 
@@ -136,12 +162,21 @@ def test_a_gap_holds_the_estimate_and_the_fit_goes_on(data, tmp_path, capsys):
 def test_the_json_and_human_outputs(data, capsys, tmp_path):
     _, files = data
     model, csv = files["state_input"]
-    code, out, err = _run(capsys, "fit", csv, "--model", model, "--json",
-                          "--log-dir", tmp_path)
+    code, out, err = _run(capsys, "fit", csv, "--model", model, "--json", "--log-dir", tmp_path)
     assert code == 0, err
     result = json.loads(out)
-    for key in ("data", "model", "estimator", "unknowns", "estimate", "stderr", "t_converged",
-                "samples", "missing", "files"):
+    for key in (
+        "data",
+        "model",
+        "estimator",
+        "unknowns",
+        "estimate",
+        "stderr",
+        "t_converged",
+        "samples",
+        "missing",
+        "files",
+    ):
         assert key in result
     assert result["estimator"] == "algorithm_c" and result["unknowns"] == ["h1", "h2"]
     assert result["truth"] is None and result["identifiable"] is True
@@ -155,19 +190,32 @@ def test_the_json_and_human_outputs(data, capsys, tmp_path):
 def test_a_model_with_its_data_works_wherever_a_scenario_does(data, capsys, tmp_path):
     folder, files = data
     case = CASES["state_input"]
-    model = case.write_model(tmp_path / "with_data.toml",
-                             data=f'[data]\nfile = "{Path(files["state_input"][1]).name}"')
+    model = case.write_model(
+        tmp_path / "with_data.toml", data=f'[data]\nfile = "{Path(files["state_input"][1]).name}"'
+    )
     # the data file next to the model
     Path(tmp_path / Path(files["state_input"][1]).name).write_bytes(
-        Path(files["state_input"][1]).read_bytes())
+        Path(files["state_input"][1]).read_bytes()
+    )
     code, out, err = _run(capsys, "run", model, "--json", "--log-dir", tmp_path / "logs")
     assert code == 0, err
     assert np.allclose(json.loads(out)["estimate"], [1.23, 0.67], atol=2e-3)
     code, out, err = _run(capsys, "check", model, "--json")
     assert code == 0, err
     assert json.loads(out)["identifiable"] is True
-    code, out, err = _run(capsys, "compare", model, "--estimator", "algorithm_a", "algorithm_c",
-                          "--seeds", 2, "--out", tmp_path / "cmp", "--json")
+    code, out, err = _run(
+        capsys,
+        "compare",
+        model,
+        "--estimator",
+        "algorithm_a",
+        "algorithm_c",
+        "--seeds",
+        2,
+        "--out",
+        tmp_path / "cmp",
+        "--json",
+    )
     assert code == 0, err
     table = pd.read_csv(tmp_path / "cmp" / "results.csv")
     assert set(table["status"]) == {"ok"} and len(table) == 4
@@ -183,14 +231,32 @@ def test_round_trip_of_an_episode_log(tmp_path, capsys):
     scenario = tmp_path / "example1_short.toml"
     scenario.write_text(text.replace("duration = 10.0", "duration = 4.0"))
     assert tomllib.loads(scenario.read_text())["duration"] == 4.0
-    code, out, err = _run(capsys, "run", scenario, "--estimator", "algorithm_a", "--json",
-                          "--log-dir", tmp_path / "run")
+    code, out, err = _run(
+        capsys,
+        "run",
+        scenario,
+        "--estimator",
+        "algorithm_a",
+        "--json",
+        "--log-dir",
+        tmp_path / "run",
+    )
     assert code == 0, err
     run = json.loads(out)
     assert abs(run["estimate"][0] - 1.0) < 1e-6
     for log in run["files"]:
-        code, out, err = _run(capsys, "fit", log, "--model", scenario, "--estimator",
-                              "algorithm_a", "--json", "--log-dir", tmp_path / "fit")
+        code, out, err = _run(
+            capsys,
+            "fit",
+            log,
+            "--model",
+            scenario,
+            "--estimator",
+            "algorithm_a",
+            "--json",
+            "--log-dir",
+            tmp_path / "fit",
+        )
         assert code == 0, err
         refit = json.loads(out)
         assert abs(refit["final"][0] - run["estimate"][0]) < 1e-6, log
@@ -223,8 +289,20 @@ def test_bad_data_from_a_real_shell(data, tmp_path):
     _, files = data
     path = tmp_path / "bad.csv"
     path.write_text("t,x0,u0\n0,1,0\n0.01,1,x\n", encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "estimators.cli", "fit", str(path), "--model",
-                           files["state_input"][0]], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "estimators.cli",
+            "fit",
+            str(path),
+            "--model",
+            files["state_input"][0],
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "line 3, column u0" in proc.stderr
 
@@ -249,16 +327,24 @@ def test_the_standard_errors_cover_the_truth():
     case = CASES["state_input"]
     truth = np.array([case.truth["h1"], case.truth["h2"]])
     from delay_env import load_scenario
-    from delay_env.recording import resample
     from delay_env.data_files import RawTable
+    from delay_env.recording import resample
 
     model = load_scenario(case.model_table)
     recordings = []
     for seed in range(50):
         t, x, u = case.samples(0.01, noise=1e-2, seed=seed)
-        table = RawTable(source=f"seed{seed}", time=t, columns={"x0": x[:, 0], "u0": u[:, 0]},
-                         start="0", t0=0.0, row_label="row", first_row=1, meta={},
-                         available=("t", "x0", "u0"))
+        table = RawTable(
+            source=f"seed{seed}",
+            time=t,
+            columns={"x0": x[:, 0], "u0": u[:, 0]},
+            start="0",
+            t0=0.0,
+            row_label="row",
+            first_row=1,
+            meta={},
+            available=("t", "x0", "u0"),
+        )
         recordings.append(resample(table, states=1, inputs=1))
     # the 50 files in one batch (one vector env, one estimator)
     results = estimators.fit_batch(recordings, model, "algorithm_a", analyse=False)

@@ -26,8 +26,13 @@ def _variant(name, **changes):
 def test_example1_paper_gain_reaches_1e3_by_t5(guess):
     """Figs. 3-4: from h(0) = 0.8 and 1.2 with L = 0.3 and the paper's explicit Euler with sign,
     |h - 1| <= 1e-3 at t = 5 and from then on (the chattering stays inside)."""
-    b = run_batch("example1", "algorithm_a", [0], params={"gain": 0.3, "discretization": "explicit"},
-                  guess={"h": guess})
+    b = run_batch(
+        "example1",
+        "algorithm_a",
+        [0],
+        params={"gain": 0.3, "discretization": "explicit"},
+        guess={"h": guess},
+    )
     after = b.times >= 5.0
     err = np.abs(b.estimates[after, 0, 0] - 1.0)
     assert err.max() <= 1e-3, err.max()
@@ -38,8 +43,13 @@ def test_example1_implicit_is_exact_without_chattering(guess):
     """The implicit discretisation converges in finitely many steps: the final error is at
     round-off level (<= 1e-6), where the explicit law chatters with amplitude ~ L |g| dt."""
     imp = run_batch("example1", "algorithm_a", [0], params={"gain": 0.3}, guess={"h": guess})
-    exp = run_batch("example1", "algorithm_a", [0], params={"gain": 0.3, "discretization": "explicit"},
-                    guess={"h": guess})
+    exp = run_batch(
+        "example1",
+        "algorithm_a",
+        [0],
+        params={"gain": 0.3, "discretization": "explicit"},
+        guess={"h": guess},
+    )
     last = imp.times >= 5.0
     implicit_err = np.abs(imp.estimates[last, 0, 0] - 1.0).max()
     explicit_amp = np.ptp(exp.estimates[last, 0, 0])
@@ -94,7 +104,9 @@ def test_the_paper_st_function_would_freeze_example3():
 
 # -- Algorithm B (eqs. 44-49): per-equation delays ----------------------------------------
 PER_EQUATION = {
-    "name": "per_equation", "dt": 0.002, "duration": 10.0,
+    "name": "per_equation",
+    "dt": 0.002,
+    "duration": 10.0,
     "params": {"h1": 0.7, "h2": 1.3},
     "terms": [
         {"delay": 0.0, "A": [[-1.0, 0.0], [0.0, -1.0]]},
@@ -102,8 +114,10 @@ PER_EQUATION = {
     ],
     "input": {"kind": "smooth_random", "amplitude": 1.0},
     "initial": {"past": [0.0, 0.0], "x0": [1.0, 0.0]},
-    "unknown": {"h1": {"guess": 0.5, "min": 0.0, "max": 2.0},
-                "h2": {"guess": 1.5, "min": 0.0, "max": 2.0}},
+    "unknown": {
+        "h1": {"guess": 0.5, "min": 0.0, "max": 2.0},
+        "h2": {"guess": 1.5, "min": 0.0, "max": 2.0},
+    },
 }
 
 
@@ -143,7 +157,9 @@ def test_time_varying_delay_is_tracked():
     """h(t) = 1 + 0.2 sin(0.5 t) on an input delay: the estimate follows within 1% after the
     first second, with the same algorithm (section 6, Theorem 5)."""
     sc = {
-        "name": "varying", "dt": 0.002, "duration": 15.0,
+        "name": "varying",
+        "dt": 0.002,
+        "duration": 15.0,
         "params": {"a": -1.0, "b": 1.0, "h": {"mean": 1.0, "amplitude": 0.2, "omega": 0.5}},
         "terms": [{"delay": 0.0, "A": [["a"]]}, {"delay": "h", "B": [["b"]]}],
         "input": {"kind": "smooth_random", "amplitude": 1.0, "omega_min": 0.5, "omega_max": 3.0},
@@ -169,11 +185,20 @@ def test_distributed_kernel_weights():
     """An unknown kernel weight on a 3-point grid (piecewise linear, so the truth is exactly
     representable): the weights converge."""
     sc = {
-        "name": "kernel", "dt": 0.005, "duration": 20.0,
+        "name": "kernel",
+        "dt": 0.005,
+        "duration": 20.0,
         "params": {"a": -1.0},
         "terms": [{"delay": 0.0, "A": [["a"]], "B": [[1.0]]}],
-        "kernels": [{"name": "w", "from": 0.0, "to": 1.0,
-                     "weight": {"xi": [0.0, 0.5, 1.0], "value": [0.0, 1.0, 0.5]}, "A": [[0.5]]}],
+        "kernels": [
+            {
+                "name": "w",
+                "from": 0.0,
+                "to": 1.0,
+                "weight": {"xi": [0.0, 0.5, 1.0], "value": [0.0, 1.0, 0.5]},
+                "A": [[0.5]],
+            }
+        ],
         "input": {"kind": "smooth_random", "amplitude": 1.0},
         "initial": {"past": [0.5], "x0": [0.5]},
         "unknown": {"w": {"grid": 3, "min": -1.0, "max": 2.0, "guess": 0.2}},
@@ -186,13 +211,19 @@ def test_distributed_kernel_weights():
 def test_kernel_unknown_is_refused_by_algorithm_a_at_reset():
     import gymnasium as gym
 
-    env = gym.make("delay_env/DelayID-v0", scenario={
-        "name": "k", "dt": 0.01, "duration": 1.0, "params": {"a": -1.0},
-        "terms": [{"delay": 0.0, "A": [["a"]]}],
-        "kernels": [{"name": "w", "from": 0.0, "to": 0.5, "A": [[1.0]]}],
-        "initial": {"past": [1.0]},
-        "unknown": {"w": {"grid": 3, "min": 0.0, "max": 2.0}},
-    })
+    env = gym.make(
+        "delay_env/DelayID-v0",
+        scenario={
+            "name": "k",
+            "dt": 0.01,
+            "duration": 1.0,
+            "params": {"a": -1.0},
+            "terms": [{"delay": 0.0, "A": [["a"]]}],
+            "kernels": [{"name": "w", "from": 0.0, "to": 0.5, "A": [[1.0]]}],
+            "initial": {"past": [1.0]},
+            "unknown": {"w": {"grid": 3, "min": 0.0, "max": 2.0}},
+        },
+    )
     _, info = env.reset(seed=0)
     for name in ("algorithm_a", "algorithm_b", "algorithm_c"):
         with pytest.raises(estimators.NotApplicable, match="distributed"):
@@ -202,7 +233,13 @@ def test_kernel_unknown_is_refused_by_algorithm_a_at_reset():
 
 def test_bad_parameters_are_refused_at_reset():
     _, info = __import__("gymnasium").make("delay_env/Example1-v0").reset(seed=0)
-    for params in ({"discretization": "magic"}, {"gain": -1.0}, {"rate": 0.0},
-                   {"gain": [0.1, 0.2]}, {"window": -1.0}, {"differentiator": "x"}):
+    for params in (
+        {"discretization": "magic"},
+        {"gain": -1.0},
+        {"rate": 0.0},
+        {"gain": [0.1, 0.2]},
+        {"window": -1.0},
+        {"differentiator": "x"},
+    ):
         with pytest.raises(ValueError):
             estimators.make("algorithm_a", **params).reset(info["model"])

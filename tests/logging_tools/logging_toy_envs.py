@@ -14,7 +14,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-SCENARIO_SOURCE = '[plant]\nname = "toy"\nA = [[0.0, 1.0], [-1.0, -0.5]]\n\n[unknown.h]\ntrue = 0.7\n'
+SCENARIO_SOURCE = (
+    '[plant]\nname = "toy"\nA = [[0.0, 1.0], [-1.0, -0.5]]\n\n[unknown.h]\ntrue = 0.7\n'
+)
 UNKNOWNS = ["h", "k"]
 TRUTH = np.array([0.7, 1.3])
 
@@ -39,7 +41,12 @@ class ToyDelayEnv(gym.Env):
         self._a = np.array([[0.0, 1.0], [-1.0, -0.5]])
 
     def log_metadata(self) -> dict:
-        return {"scenario": "toy", "scenario_source": SCENARIO_SOURCE, "unknowns": self.unknowns, "dt": self.dt}
+        return {
+            "scenario": "toy",
+            "scenario_source": SCENARIO_SOURCE,
+            "unknowns": self.unknowns,
+            "dt": self.dt,
+        }
 
     def _observation(self) -> dict:
         return {"t": np.array([self._t]), "x": self._x.copy(), "u": np.array([np.sin(self._t)])}
@@ -54,7 +61,11 @@ class ToyDelayEnv(gym.Env):
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
         u = np.sin(self._t)
-        self._x = self._x + self.dt * (self._a @ self._x + np.array([0.0, u])) + 1e-3 * self.np_random.normal(size=2)
+        self._x = (
+            self._x
+            + self.dt * (self._a @ self._x + np.array([0.0, u]))
+            + 1e-3 * self.np_random.normal(size=2)
+        )
         self._k += 1
         self._t = self._k * self.dt
         error = action - TRUTH
@@ -65,7 +76,13 @@ class ToyDelayEnv(gym.Env):
             "diverged": False,
             "note": "not numeric",
         }
-        return self._observation(), -float(np.abs(error).sum()), False, self._k >= self.episode_steps, info
+        return (
+            self._observation(),
+            -float(np.abs(error).sum()),
+            False,
+            self._k >= self.episode_steps,
+            info,
+        )
 
 
 class FailingToyEnv(ToyDelayEnv):
@@ -93,11 +110,18 @@ class ToyDelayVectorEnv(gym.vector.VectorEnv):
         self.lengths = np.array([episode_steps + 3 * i for i in range(num_envs)])
         self.single_observation_space = ToyDelayEnv().observation_space
         self.single_action_space = gym.spaces.Box(0.0, 5.0, (2,), np.float64)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, num_envs
+        )
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
 
     def log_metadata(self) -> dict:
-        return {"scenario": "toy", "scenario_source": SCENARIO_SOURCE, "unknowns": self.unknowns, "dt": self.dt}
+        return {
+            "scenario": "toy",
+            "scenario_source": SCENARIO_SOURCE,
+            "unknowns": self.unknowns,
+            "dt": self.dt,
+        }
 
     def _observation(self) -> dict:
         return {"t": self._t[:, None].copy(), "x": self._x.copy(), "u": np.sin(self._t)[:, None]}
@@ -180,7 +204,14 @@ class SharedRowToyEnv(ToyDelayEnv):
         step, overwritten: an env with one output buffer).
     """
 
-    ROW_KEYS = (("obs", "t"), ("obs", "x"), ("obs", "u"), ("info", "truth"), ("info", "residual"), ("info", "error"))
+    ROW_KEYS = (
+        ("obs", "t"),
+        ("obs", "x"),
+        ("obs", "u"),
+        ("info", "truth"),
+        ("info", "residual"),
+        ("info", "error"),
+    )
 
     def __init__(self, layouts=("row",), **kwargs) -> None:
         super().__init__(**kwargs)

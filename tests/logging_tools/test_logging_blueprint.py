@@ -40,7 +40,9 @@ def fresh_blueprint(path) -> tuple[list[str], list[str]]:
     layout = layout_from_json(meta["series"])  # the views' order does not matter here
     messages = _LoggedMessages()
     build_blueprint(layout, meta).to_blueprint()._log_to_stream(messages)
-    paths = sorted(_UUID.sub("ID", entity_path.lstrip("/")) for entity_path, _, _ in messages.messages)
+    paths = sorted(
+        _UUID.sub("ID", entity_path.lstrip("/")) for entity_path, _, _ in messages.messages
+    )
     names = sorted(
         array.to_pylist()[0]
         for _, components, _ in messages.messages
@@ -53,7 +55,9 @@ def fresh_blueprint(path) -> tuple[list[str], list[str]]:
 def test_every_episode_file_holds_the_default_blueprint(tmp_path):
     files = []
     for env_class, directory in ((ToyDelayEnv, "a"), (SharedRowToyEnv, "b"), (ToyDelayEnv, "c")):
-        env = EpisodeLogger(env_class(episode_steps=12), tmp_path / directory, formats=("rrd",), flush_every=5)
+        env = EpisodeLogger(
+            env_class(episode_steps=12), tmp_path / directory, formats=("rrd",), flush_every=5
+        )
         for seed in range(3):
             run_logged_episode(env, seed=seed)
         env.close()
@@ -84,7 +88,9 @@ def test_a_layout_of_its_own_gets_its_own_blueprint(tmp_path):
 
 
 def test_vector_episodes_hold_the_blueprint_too(tmp_path):
-    venv = VectorEpisodeLogger(ToyDelayVectorEnv(num_envs=3, episode_steps=6), tmp_path, formats=("rrd",))
+    venv = VectorEpisodeLogger(
+        ToyDelayVectorEnv(num_envs=3, episode_steps=6), tmp_path, formats=("rrd",)
+    )
     venv.reset(seed=0)
     for _ in range(20):
         venv.step(np.tile([0.7, 1.3], (3, 1)))

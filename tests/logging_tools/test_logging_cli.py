@@ -17,7 +17,9 @@ from logging_tools.cli import main
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     directory = tmp_path_factory.mktemp("cli")
-    env = EpisodeLogger(ToyDelayEnv(episode_steps=30), directory, estimator="algorithm_a", flush_every=8)
+    env = EpisodeLogger(
+        ToyDelayEnv(episode_steps=30), directory, estimator="algorithm_a", flush_every=8
+    )
     run_logged_episode(env, seed=4)
     env.close()
     return {path.suffix: path for path in env.files}
@@ -110,6 +112,9 @@ def test_unknown_command_exits_2(capsys):
 def test_module_entry_point(files):
     result = subprocess.run(
         [sys.executable, "-m", "logging_tools.cli", "info", str(files[".rrd"])],
-        capture_output=True, text=True, cwd=REPOSITORY_ROOT, timeout=120,
+        capture_output=True,
+        text=True,
+        cwd=REPOSITORY_ROOT,
+        timeout=120,
     )
     assert result.returncode == 0 and "steps: 30" in result.stdout

@@ -77,9 +77,17 @@ def expected_x(steps: int, seed: int = 3) -> np.ndarray:
 
 @pytest.mark.parametrize(
     "failing",
-    ["mcap", pytest.param("rrd", marks=pytest.mark.skipif(not PIPES_SUPPORTED, reason="rerun writes the .rrd itself"))],
+    [
+        "mcap",
+        pytest.param(
+            "rrd",
+            marks=pytest.mark.skipif(not PIPES_SUPPORTED, reason="rerun writes the .rrd itself"),
+        ),
+    ],
 )
-def test_a_failing_writer_is_dropped_and_the_other_format_is_finished(tmp_path, monkeypatch, capfd, failing):
+def test_a_failing_writer_is_dropped_and_the_other_format_is_finished(
+    tmp_path, monkeypatch, capfd, failing
+):
     # Part-way through the blocks (the .mcap holds about 40 kB, the .rrd 290 kB, its first 45 kB
     # the blueprint).
     if failing == "mcap":
@@ -106,7 +114,9 @@ def test_a_failing_writer_is_dropped_and_the_other_format_is_finished(tmp_path, 
 
 def test_the_next_episode_gets_new_files_and_tries_again(tmp_path, monkeypatch):
     fail_mcap_writes(monkeypatch, budget=20_000)
-    env = EpisodeLogger(ToyDelayEnv(episode_steps=STEPS), tmp_path, formats=("mcap",), flush_every=FLUSH_EVERY)
+    env = EpisodeLogger(
+        ToyDelayEnv(episode_steps=STEPS), tmp_path, formats=("mcap",), flush_every=FLUSH_EVERY
+    )
     run_episode(env, seed=1)
     run_episode(env, seed=2)
     env.close()
@@ -116,7 +126,9 @@ def test_the_next_episode_gets_new_files_and_tries_again(tmp_path, monkeypatch):
 
 def test_a_vector_logger_records_failures_too(tmp_path, monkeypatch, capfd):
     fail_mcap_writes(monkeypatch, budget=3_000)
-    env = VectorEpisodeLogger(ToyDelayVectorEnv(num_envs=2, episode_steps=30), tmp_path, flush_every=8)
+    env = VectorEpisodeLogger(
+        ToyDelayVectorEnv(num_envs=2, episode_steps=30), tmp_path, flush_every=8
+    )
     env.reset(seed=0)
     for step in range(40):
         env.step(np.tile(constant_policy(step), (2, 1)))

@@ -26,7 +26,9 @@ def foreign_mcap(tmp_path):
         schema_id = writer.register_schema("Foo", "jsonschema", b'{"type": "object"}')
         channel_id = writer.register_channel("/foo", "json", schema_id)
         for index in range(2):
-            writer.add_message(channel_id, index * 1000, json.dumps({"value": index}).encode(), index * 1000)
+            writer.add_message(
+                channel_id, index * 1000, json.dumps({"value": index}).encode(), index * 1000
+            )
         writer.finish()
     return path
 

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from logging_toy_envs import ToyDelayEnv
 
-from logging_tools import EpisodeLogger, read_episode
-from logging_tools import piped_file, wrappers
+from logging_tools import EpisodeLogger, piped_file, read_episode, wrappers
 
-pytestmark = pytest.mark.skipif(not piped_file.SUPPORTED, reason="pipes cannot be opened by path here")
+pytestmark = pytest.mark.skipif(
+    not piped_file.SUPPORTED, reason="pipes cannot be opened by path here"
+)
 
 
 class Full(io.RawIOBase):

@@ -20,12 +20,17 @@ class RandomLayoutEnv(gym.Env):
         self.info_specs = info_specs
         self.steps = steps
         self.observation_space = gym.spaces.Dict(
-            {key: gym.spaces.Box(-np.inf, np.inf, shape, np.float64) for key, shape in observation_shapes.items()}
+            {
+                key: gym.spaces.Box(-np.inf, np.inf, shape, np.float64)
+                for key, shape in observation_shapes.items()
+            }
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (action_size,), np.float64)
 
     def _observation(self):
-        return {key: self.np_random.normal(size=shape) for key, shape in self.observation_shapes.items()}
+        return {
+            key: self.np_random.normal(size=shape) for key, shape in self.observation_shapes.items()
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -38,12 +43,22 @@ class RandomLayoutEnv(gym.Env):
         for key, (shape, dtype) in self.info_specs.items():
             values = self.np_random.normal(size=shape) * 10
             info[key] = values.astype(dtype) if dtype != "bool" else values > 0
-        return self._observation(), float(self.np_random.normal()), False, self._k >= self.steps, info
+        return (
+            self._observation(),
+            float(self.np_random.normal()),
+            False,
+            self._k >= self.steps,
+            info,
+        )
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(
-    observation_shapes=st.dictionaries(st.sampled_from(["t", "x", "u", "w"]), shapes, min_size=1, max_size=3),
+    observation_shapes=st.dictionaries(
+        st.sampled_from(["t", "x", "u", "w"]), shapes, min_size=1, max_size=3
+    ),
     info_specs=st.dictionaries(
         st.sampled_from(["truth", "residual", "error", "count"]),
         st.tuples(shapes, st.sampled_from(["float64", "float32", "int64", "bool"])),
@@ -54,9 +69,15 @@ class RandomLayoutEnv(gym.Env):
     flush_every=st.integers(1, 17),
     seed=st.integers(0, 2**16),
 )
-def test_any_layout_round_trips(tmp_path_factory, observation_shapes, info_specs, action_size, steps, flush_every, seed):
+def test_any_layout_round_trips(
+    tmp_path_factory, observation_shapes, info_specs, action_size, steps, flush_every, seed
+):
     directory = tmp_path_factory.mktemp("property")
-    env = EpisodeLogger(RandomLayoutEnv(observation_shapes, info_specs, action_size, steps), directory, flush_every=flush_every)
+    env = EpisodeLogger(
+        RandomLayoutEnv(observation_shapes, info_specs, action_size, steps),
+        directory,
+        flush_every=flush_every,
+    )
     observation, _ = env.reset(seed=seed)
     expected = {f"obs/{key}": [] for key in observation}
     expected.update({"action": [], "reward": []})
@@ -78,5 +99,7 @@ def test_any_layout_round_trips(tmp_path_factory, observation_shapes, info_specs
         assert set(episode.data) == set(expected)
         for name, values in expected.items():
             stacked = np.asarray(values)
-            np.testing.assert_array_equal(episode.data[name], stacked, err_msg=f"{path.suffix} {name}")
+            np.testing.assert_array_equal(
+                episode.data[name], stacked, err_msg=f"{path.suffix} {name}"
+            )
             assert episode.data[name].dtype == stacked.dtype, (path.suffix, name)

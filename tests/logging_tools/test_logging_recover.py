@@ -56,7 +56,10 @@ def replay(steps: int) -> dict[str, np.ndarray]:
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_recover_saves_every_step_up_to_the_last_flush(tmp_path, capsys):
     script = textwrap.dedent(CHILD).format(
-        root=str(REPOSITORY_ROOT), tests=str(Path(__file__).parent), log_dir=str(tmp_path), flush_every=FLUSH_EVERY
+        root=str(REPOSITORY_ROOT),
+        tests=str(Path(__file__).parent),
+        log_dir=str(tmp_path),
+        flush_every=FLUSH_EVERY,
     )
     child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     reported = 0
@@ -79,7 +82,10 @@ def test_recover_saves_every_step_up_to_the_last_flush(tmp_path, capsys):
         match = re.search(r"recovered (\d+) steps from .* into (\S+)", message)
         assert match, message
         steps, recovered = int(match.group(1)), Path(match.group(2))
-        assert recovered.parent == path.parent and recovered.name == f"{path.stem}.recovered{path.suffix}"
+        assert (
+            recovered.parent == path.parent
+            and recovered.name == f"{path.stem}.recovered{path.suffix}"
+        )
         assert steps >= reported and steps % FLUSH_EVERY == 0
         episode = read_episode(recovered)
         assert episode.complete and episode.num_steps == steps
@@ -126,7 +132,9 @@ def test_a_damaged_mcap_chunk_is_reported_with_its_place(tmp_path, capsys):
     from logging_tools import EpisodeLogger
     from logging_tools.errors import NotALogFileError
 
-    env = EpisodeLogger(ToyDelayEnv(episode_steps=200), tmp_path / "full", formats=("mcap",), flush_every=50)
+    env = EpisodeLogger(
+        ToyDelayEnv(episode_steps=200), tmp_path / "full", formats=("mcap",), flush_every=50
+    )
     env.reset(seed=1)
     for step in range(200):
         env.step(constant_policy(step))
@@ -134,19 +142,28 @@ def test_a_damaged_mcap_chunk_is_reported_with_its_place(tmp_path, capsys):
     data = bytearray(env.files[0].read_bytes())
     with open(env.files[0], "rb") as stream:
         chunk = mcap.reader.make_reader(stream).get_summary().chunk_indexes[1]
-    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x04  # inside the compressed records
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= (
+        0x04  # inside the compressed records
+    )
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
-    with pytest.raises(NotALogFileError, match=rf"damaged\.mcap .*chunk at byte {chunk.chunk_start_offset} is damaged"):
+    with pytest.raises(
+        NotALogFileError,
+        match=rf"damaged\.mcap .*chunk at byte {chunk.chunk_start_offset} is damaged",
+    ):
         read_episode(damaged)
     assert main(["verify", str(damaged)]) == 1  # a FAILED line (see the verify tests below)
     assert f"chunk at byte {chunk.chunk_start_offset} is damaged" in capsys.readouterr().out
-    with open(damaged, "rb") as stream, pytest.raises(zstandard.ZstdError):  # the mcap library sees it too
+    with (
+        open(damaged, "rb") as stream,
+        pytest.raises(zstandard.ZstdError),
+    ):  # the mcap library sees it too
         for _ in mcap.reader.make_reader(stream).iter_messages():
             pass
 
 
 # verify: every file checked, one line each
+
 
 def damage_a_chunk(source, target, chunk_number: int = 1) -> int:
     """Copy ``source`` to ``target`` with one bit flipped inside a chunk's compressed records;
@@ -198,7 +215,10 @@ def test_a_missing_file_is_a_failed_line_too(three_files, tmp_path, capsys):
 def test_every_file_ok_exits_0(three_files, capsys):
     first, _, last, _ = three_files
     assert main(["verify", str(first), str(last)]) == 0
-    assert [line.split(": ")[1].split()[0] for line in capsys.readouterr().out.splitlines()] == ["ok", "ok"]
+    assert [line.split(": ")[1].split()[0] for line in capsys.readouterr().out.splitlines()] == [
+        "ok",
+        "ok",
+    ]
 
 
 def test_no_file_is_a_bad_command_line(capsys):
@@ -255,7 +275,9 @@ def rrd_data_messages(path):
             for chunk in RrdReader(alone).stream():
                 if "step" in chunk.timeline_names:
                     steps = chunk.to_record_batch().column("step").to_numpy()
-                    found.append((offset, length, chunk.entity_path, int(steps.min()), int(steps.max())))
+                    found.append(
+                        (offset, length, chunk.entity_path, int(steps.min()), int(steps.max()))
+                    )
     alone.unlink()
     return found
 
@@ -299,7 +321,9 @@ def check_recovered(path, reference, lost_runs):
         ([0], [(1, 100)]),  # the first one
     ],
 )
-def test_recover_reads_every_mcap_chunk_around_a_damaged_one(logged, tmp_path, capsys, chunk_numbers, lost_runs):
+def test_recover_reads_every_mcap_chunk_around_a_damaged_one(
+    logged, tmp_path, capsys, chunk_numbers, lost_runs
+):
     files, reference = logged
     chunks = mcap_chunks(files[".mcap"])
     assert len(chunks) == STEPS // BLOCK
@@ -312,12 +336,17 @@ def test_recover_reads_every_mcap_chunk_around_a_damaged_one(logged, tmp_path, c
     recovered = tmp_path / "damaged.recovered.mcap"
     assert main(["recover", str(damaged)]) == 0
     kept = STEPS - sum(last - first + 1 for first, last in lost_runs)
-    places = {number: f"damaged chunk at byte {chunks[number].chunk_start_offset}" for number in chunk_numbers}
+    places = {
+        number: f"damaged chunk at byte {chunks[number].chunk_start_offset}"
+        for number in chunk_numbers
+    }
     runs = []
     for first, last in lost_runs:
         inside = [places[number] for number in chunk_numbers if first <= 100 * number + 1 <= last]
         runs.append(lost_text(reference, first, last, inside))
-    expected = f"recovered {kept} of {STEPS} steps from {damaged} into {recovered}; " + "; ".join(runs)
+    expected = f"recovered {kept} of {STEPS} steps from {damaged} into {recovered}; " + "; ".join(
+        runs
+    )
     assert capsys.readouterr().out == expected + "\n"
     check_recovered(recovered, reference, lost_runs)
     assert main(["verify", str(recovered)]) == 0  # the lost steps are declared
@@ -361,9 +390,13 @@ def rrd_messages(logged):
 
 
 @pytest.mark.parametrize("where", ["payload", "header"])
-def test_recover_reads_every_rrd_message_around_a_damaged_one(logged, rrd_messages, tmp_path, capsys, where):
+def test_recover_reads_every_rrd_message_around_a_damaged_one(
+    logged, rrd_messages, tmp_path, capsys, where
+):
     files, reference = logged
-    (offset, length), = [(o, n) for o, n, entity, first, last in rrd_messages if (entity, first) == ("/obs/x", 701)]
+    ((offset, length),) = [
+        (o, n) for o, n, entity, first, last in rrd_messages if (entity, first) == ("/obs/x", 701)
+    ]
     if where == "payload":  # rerun's LZ4 decoding fails on it
         spans = [(offset + 16 + length // 2, b"\xff" * 32)]
     else:  # a message kind that does not exist: the message header is damaged
@@ -382,10 +415,14 @@ def test_recover_reads_every_rrd_message_around_a_damaged_one(logged, rrd_messag
     check_recovered(recovered, reference, [(701, 800)])
 
 
-def test_an_rrd_that_cannot_be_read_past_a_damaged_header_keeps_what_precedes(logged, rrd_messages, tmp_path, capsys):
+def test_an_rrd_that_cannot_be_read_past_a_damaged_header_keeps_what_precedes(
+    logged, rrd_messages, tmp_path, capsys
+):
     """An unfinished file has no footer to find the messages after a damaged header by."""
     files, reference = logged
-    (offset,) = [o for o, n, entity, first, last in rrd_messages if (entity, first) == ("/obs/x", 701)]
+    (offset,) = [
+        o for o, n, entity, first, last in rrd_messages if (entity, first) == ("/obs/x", 701)
+    ]
     data = bytearray(files[".rrd"].read_bytes())
     data[offset] = 0x77
     damaged = tmp_path / "damaged.rrd"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from logging_toy_envs import FailingToyEnv, REPOSITORY_ROOT, ToyDelayEnv, run_logged_episode
+from logging_toy_envs import REPOSITORY_ROOT, FailingToyEnv, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, LoggingError, read_episode
 from logging_tools.errors import IncompleteLogError
@@ -59,7 +59,10 @@ def test_overwrite_replaces(tmp_path):
         env = EpisodeLogger(ToyDelayEnv(episode_steps=steps), tmp_path, overwrite=True)
         run_logged_episode(env, seed=1)
         env.close()
-    assert sorted(path.name for path in tmp_path.iterdir()) == ["toy__seed1__ep0.mcap", "toy__seed1__ep0.rrd"]
+    assert sorted(path.name for path in tmp_path.iterdir()) == [
+        "toy__seed1__ep0.mcap",
+        "toy__seed1__ep0.rrd",
+    ]
     assert read_episode(tmp_path / "toy__seed1__ep0.mcap").num_steps == 8
 
 

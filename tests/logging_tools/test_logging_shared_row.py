@@ -13,7 +13,16 @@ from logging_toy_envs import SharedRowToyEnv, ToyDelayEnv, run_logged_episode
 from logging_tools import EpisodeLogger, read_episode
 from logging_tools.wrappers import ROW_VIEWS, declares_row_views, shared_base_offsets
 
-SERIES = ("obs/t", "obs/x", "obs/u", "action", "reward", "info/truth", "info/residual", "info/error")
+SERIES = (
+    "obs/t",
+    "obs/x",
+    "obs/u",
+    "action",
+    "reward",
+    "info/truth",
+    "info/residual",
+    "info/error",
+)
 
 
 def expected_series(record: dict) -> dict[str, np.ndarray]:
@@ -22,12 +31,17 @@ def expected_series(record: dict) -> dict[str, np.ndarray]:
     expected["action"] = np.stack(record["action"])
     expected["reward"] = np.asarray(record["reward"])
     for key, width in (("truth", 2), ("residual", 1), ("error", 2)):
-        expected[f"info/{key}"] = np.stack([info.get(key, np.full(width, np.nan)) for info in record["info"]])
+        expected[f"info/{key}"] = np.stack(
+            [info.get(key, np.full(width, np.nan)) for info in record["info"]]
+        )
     return expected
 
 
 def copied(mapping: dict) -> dict:
-    return {key: np.array(value) if isinstance(value, np.ndarray) else value for key, value in mapping.items()}
+    return {
+        key: np.array(value) if isinstance(value, np.ndarray) else value
+        for key, value in mapping.items()
+    }
 
 
 def log_episode(env_class, directory, wrap=lambda env: env, **env_kwargs):
@@ -51,7 +65,9 @@ def assert_logged(env, expected):
         episode = read_episode(path)
         assert episode.num_steps == 50, path
         for name in SERIES:
-            np.testing.assert_array_equal(episode.data[name], expected[name], err_msg=f"{path.name}: {name}")
+            np.testing.assert_array_equal(
+                episode.data[name], expected[name], err_msg=f"{path.name}: {name}"
+            )
 
 
 def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays(tmp_path):
@@ -76,11 +92,15 @@ def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays
     ],
 )
 @pytest.mark.parametrize("env_class", [SharedRowToyEnv, "RowOnlyToyEnv"])
-def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(tmp_path, layouts, env_class):
+def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(
+    tmp_path, layouts, env_class
+):
     env_class = globals()[env_class] if isinstance(env_class, str) else env_class
     env, record = log_episode(env_class, tmp_path, layouts=layouts)
     assert env._uses_shared_row
-    assert (env._hot_row_plan is None) == (env_class is SharedRowToyEnv)  # scalars: the general path
+    assert (env._hot_row_plan is None) == (
+        env_class is SharedRowToyEnv
+    )  # scalars: the general path
     assert_logged(env, expected_series(record))
 
 
@@ -140,7 +160,9 @@ class DoubledX(gym.ObservationWrapper):
 
 
 def pass_through_stack(env):
-    return RecordEpisodeStatistics(TimeLimit(OrderEnforcing(PassiveEnvChecker(env)), max_episode_steps=1000))
+    return RecordEpisodeStatistics(
+        TimeLimit(OrderEnforcing(PassiveEnvChecker(env)), max_episode_steps=1000)
+    )
 
 
 def checked_keys(logger):
@@ -177,6 +199,8 @@ def test_a_declared_env_has_one_array_checked_per_step_and_is_logged_the_same(tm
 
 
 def test_a_wrapper_that_replaces_an_array_of_a_declared_env_is_logged_as_it_returns(tmp_path):
-    env, record = log_episode(DeclaredRowToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env)))
+    env, record = log_episode(
+        DeclaredRowToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env))
+    )
     assert checked_keys(env) == ["x", "u", "truth", "residual", "error"]
     assert_logged(env, expected_series(record))  # the doubled x, which is not in the env's row

@@ -18,12 +18,18 @@ def run_vector(log_dir, steps: int, flush_every: int = 8):
     Expected: per sub-env, the list of its episodes, each a dict of stacked step values (the
     reset steps that NEXT_STEP autoreset inserts are not episode steps).
     """
-    venv = VectorEpisodeLogger(ToyDelayVectorEnv(NUM_ENVS, episode_steps=10), log_dir, flush_every=flush_every)
+    venv = VectorEpisodeLogger(
+        ToyDelayVectorEnv(NUM_ENVS, episode_steps=10), log_dir, flush_every=flush_every
+    )
     observations, _ = venv.reset(seed=3)
-    episodes = [[{"t": [], "x": [], "action": [], "reward": [], "truth": []}] for _ in range(NUM_ENVS)]
+    episodes = [
+        [{"t": [], "x": [], "action": [], "reward": [], "truth": []}] for _ in range(NUM_ENVS)
+    ]
     resetting = np.zeros(NUM_ENVS, bool)
     for step_index in range(steps):
-        actions = np.tile([0.5 + 0.01 * step_index, 1.0], (NUM_ENVS, 1)) + np.arange(NUM_ENVS)[:, None]
+        actions = (
+            np.tile([0.5 + 0.01 * step_index, 1.0], (NUM_ENVS, 1)) + np.arange(NUM_ENVS)[:, None]
+        )
         observations, rewards, terminations, truncations, infos = venv.step(actions)
         for env_index in range(NUM_ENVS):
             if resetting[env_index]:
@@ -54,15 +60,24 @@ def test_vector_env_writes_one_file_pair_per_episode_with_the_right_content(tmp_
                 assert episode.meta["env_index"] == env_index
                 assert episode.meta["episode_index"] == episode_index
                 np.testing.assert_array_equal(episode.time, values["t"])
-                np.testing.assert_array_equal(episode.data["obs/x"], np.asarray(values["x"]).reshape(-1, 2))
-                np.testing.assert_array_equal(episode.data["action"], np.asarray(values["action"]).reshape(-1, 2))
+                np.testing.assert_array_equal(
+                    episode.data["obs/x"], np.asarray(values["x"]).reshape(-1, 2)
+                )
+                np.testing.assert_array_equal(
+                    episode.data["action"], np.asarray(values["action"]).reshape(-1, 2)
+                )
                 np.testing.assert_array_equal(episode.data["reward"], values["reward"])
-                np.testing.assert_array_equal(episode.data["info/truth"], np.asarray(values["truth"]).reshape(-1, 2))
+                np.testing.assert_array_equal(
+                    episode.data["info/truth"], np.asarray(values["truth"]).reshape(-1, 2)
+                )
                 np.testing.assert_array_equal(episode.steps, np.arange(1, len(values["t"]) + 1))
     ok, message = verify_rrd(*rrd_files)
     assert ok, message
     # a sub-env's first episode ran to truncation; its autoreset episode starts at t = dt again
-    first, second = read_episode(tmp_path / "toy__seed3__env0__ep0.rrd"), read_episode(tmp_path / "toy__seed3__env0__ep1.rrd")
+    first, second = (
+        read_episode(tmp_path / "toy__seed3__env0__ep0.rrd"),
+        read_episode(tmp_path / "toy__seed3__env0__ep1.rrd"),
+    )
     assert first.meta["end"]["truncated"] and first.num_steps == 10
     assert second.time[0] == pytest.approx(0.01)
     assert second.meta["initial_observation"]["t"] == [0.0]

@@ -16,12 +16,17 @@ def small_tmpfs(mount_point: Path, size: str = "64k"):
     the reason when it cannot be mounted (not root, no mount command)."""
     mount_point.mkdir(parents=True, exist_ok=True)
     try:
-        result = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs",
-                                 str(mount_point)], capture_output=True, text=True)
+        result = subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount_point)],
+            capture_output=True,
+            text=True,
+        )
     except OSError as error:
         pytest.skip(f"cannot mount a tmpfs: {error}")
     if result.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs: {(result.stderr or result.stdout).strip() or result.returncode}")
+        pytest.skip(
+            f"cannot mount a tmpfs: {(result.stderr or result.stdout).strip() or result.returncode}"
+        )
     try:
         yield mount_point
     finally:

@@ -28,11 +28,10 @@ Cases:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
-
 from reference_solutions import constant_delay_breakpoints, solve_method_of_steps
 
 __all__ = ["CASES", "Case"]
@@ -143,12 +142,13 @@ def _solve_state_input(t_end: float, h1: float = 1.23, h2: float = 0.67):
         return -y + 0.5 * sol.delayed(t, h1) + _U1(t - h2)
 
     past = lambda s: np.array([0.5])  # noqa: E731
-    sol = solve_method_of_steps(rhs, past, [0.5], constant_delay_breakpoints([h1], t_end),
-                                rtol=RTOL, atol=ATOL)
+    sol = solve_method_of_steps(
+        rhs, past, [0.5], constant_delay_breakpoints([h1], t_end), rtol=RTOL, atol=ATOL
+    )
     return (lambda t: sol(np.asarray(t)).T), (lambda t: _U1(np.asarray(t))[:, None])
 
 
-_MODEL_STATE_INPUT = '''name = "state_input"
+_MODEL_STATE_INPUT = """name = "state_input"
 description = "x' = -x + 0.5 x(t - h1) + u(t - h2)"
 
 [[terms]]
@@ -166,7 +166,7 @@ B = [[1.0]]
 [unknown]
 h1 = { min = 0.9, max = 1.6 }
 h2 = { min = 0.4, max = 1.0 }
-'''
+"""
 
 
 # -- two_states ---------------------------------------------------------------------------
@@ -179,12 +179,13 @@ def _solve_two_states(t_end: float, h1: float = 0.81, h2: float = 0.47):
         return np.array([-y[0] + delayed[1], -2.0 * y[1] + _U2(t - h2)])
 
     past = lambda s: np.array([0.2, -0.1])  # noqa: E731
-    sol = solve_method_of_steps(rhs, past, [0.2, -0.1], constant_delay_breakpoints([h1], t_end),
-                                rtol=RTOL, atol=ATOL)
+    sol = solve_method_of_steps(
+        rhs, past, [0.2, -0.1], constant_delay_breakpoints([h1], t_end), rtol=RTOL, atol=ATOL
+    )
     return (lambda t: sol(np.asarray(t)).T), (lambda t: _U2(np.asarray(t))[:, None])
 
 
-_MODEL_TWO_STATES = '''name = "two_states"
+_MODEL_TWO_STATES = """name = "two_states"
 description = "x1' = -x1 + x2(t - h1), x2' = -2 x2 + u(t - h2)"
 
 [[terms]]
@@ -202,7 +203,7 @@ B = [[0.0], [1.0]]
 [unknown]
 h1 = { min = 0.5, max = 1.2 }
 h2 = { min = 0.3, max = 0.7 }
-'''
+"""
 
 
 # -- fopdt ---------------------------------------------------------------------------------
@@ -228,14 +229,16 @@ def _solve_fopdt(t_end: float, T: float = 2.0, K: float = 1.5, L: float = 0.83):
         for at, v in _STEPS:
             # each step adds the response of x' = a x + b (v - prev) H(t - at - L)
             s = t - at - L
-            x = x + np.where(s > 0.0, (b / -a) * (v - prev) * (1.0 - np.exp(a * np.maximum(s, 0.0))), 0.0)
+            x = x + np.where(
+                s > 0.0, (b / -a) * (v - prev) * (1.0 - np.exp(a * np.maximum(s, 0.0))), 0.0
+            )
             prev = v
         return x[:, None]
 
     return x_of, (lambda t: _level(np.asarray(t, dtype=np.float64))[:, None])
 
 
-_MODEL_FOPDT_DELAY = '''name = "fopdt_delay"
+_MODEL_FOPDT_DELAY = """name = "fopdt_delay"
 description = "T x' = -x + K u(t - L), T = 2 s, K = 1.5 known; the dead time L unknown"
 
 [params]
@@ -252,9 +255,9 @@ B = [["b"]]
 
 [unknown]
 L = { min = 0.5, max = 1.2 }
-'''
+"""
 
-_MODEL_FOPDT_JOINT = '''name = "fopdt_joint"
+_MODEL_FOPDT_JOINT = """name = "fopdt_joint"
 description = "x' = a x + b u(t - L): pole, gain and dead time unknown"
 
 [[terms]]
@@ -269,20 +272,43 @@ B = [["b"]]
 a = { min = -1.0, max = -0.25 }
 b = { min = 0.4, max = 1.2 }
 L = { min = 0.5, max = 1.2 }
-'''
+"""
 
 
 CASES: dict[str, Case] = {
     case.name: case
     for case in (
-        Case("state_input", _MODEL_STATE_INPUT, {"h1": 1.23, "h2": 0.67}, _solve_state_input,
-             description="one state, a state and an input delay"),
-        Case("two_states", _MODEL_TWO_STATES, {"h1": 0.81, "h2": 0.47}, _solve_two_states,
-             description="two states, a state and an input delay"),
-        Case("fopdt_delay", _MODEL_FOPDT_DELAY, {"L": 0.83}, _solve_fopdt, start=0.0,
-             duration=36.0, description="first order plus dead time, step test, L unknown"),
-        Case("fopdt_joint", _MODEL_FOPDT_JOINT, {"a": -0.5, "b": 0.75, "L": 0.83}, _solve_fopdt,
-             start=0.0, duration=36.0,
-             description="first order plus dead time, step test, a, b and L unknown"),
+        Case(
+            "state_input",
+            _MODEL_STATE_INPUT,
+            {"h1": 1.23, "h2": 0.67},
+            _solve_state_input,
+            description="one state, a state and an input delay",
+        ),
+        Case(
+            "two_states",
+            _MODEL_TWO_STATES,
+            {"h1": 0.81, "h2": 0.47},
+            _solve_two_states,
+            description="two states, a state and an input delay",
+        ),
+        Case(
+            "fopdt_delay",
+            _MODEL_FOPDT_DELAY,
+            {"L": 0.83},
+            _solve_fopdt,
+            start=0.0,
+            duration=36.0,
+            description="first order plus dead time, step test, L unknown",
+        ),
+        Case(
+            "fopdt_joint",
+            _MODEL_FOPDT_JOINT,
+            {"a": -0.5, "b": 0.75, "L": 0.83},
+            _solve_fopdt,
+            start=0.0,
+            duration=36.0,
+            description="first order plus dead time, step test, a, b and L unknown",
+        ),
     )
 }
