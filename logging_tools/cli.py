@@ -36,7 +36,7 @@ import numpy as np
 from .conversion import convert, recover
 from .episode import detect_format, episode_from_columns, read_columns
 from .errors import LoggingError
-from .mcap_format import check_mcap_summary
+from .mcap_reader import check_mcap_summary
 from .rerun_adapter import verify_rrd, viewer_command
 
 EXIT_OK = 0

@@ -1,6 +1,6 @@
 """Columns of an episode as the file formats store them: flattened float64 values per series.
 
-Both readers (``rerun_adapter.read_rrd_columns`` and ``mcap_format.read_mcap_columns``) return a
+Both readers (``rerun_adapter.read_rrd_columns`` and ``mcap_reader.read_mcap_columns``) return a
 :class:`RawColumns`; :func:`logging_tools.read_episode` then restores each series' shape and
 dtype from the metadata.
 """

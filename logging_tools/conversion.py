@@ -18,7 +18,8 @@ from .columns import RawColumns
 from .episode import read_columns
 from .errors import LogDirectoryError, LogFileExistsError, LoggingError
 from .files import EXTENSIONS
-from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
+from .mcap_schema import EPISODE_END_METADATA
+from .mcap_writer import McapEpisodeWriter
 from .rerun_adapter import RrdEpisodeWriter
 from .salvage import Recovery, declared_steps, lost_steps
 from .series import TIME_SERIES, SeriesSpec, default_labels, layout_from_json

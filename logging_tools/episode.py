@@ -37,7 +37,8 @@ from .errors import (
     NotALogFileError,
     file_error,
 )
-from .mcap_format import MCAP_MAGIC, read_mcap_columns
+from .mcap_reader import read_mcap_columns
+from .mcap_schema import MCAP_MAGIC
 from .rerun_adapter import RRD_MAGIC, read_rrd_columns
 from .series import layout_from_json
 

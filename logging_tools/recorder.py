@@ -20,7 +20,8 @@ from .columns import seconds_to_nanoseconds
 from .errors import LoggingError
 from .failures import LogFailure
 from .files import claim_episode_files
-from .mcap_format import EPISODE_END_METADATA, McapEpisodeWriter
+from .mcap_schema import EPISODE_END_METADATA
+from .mcap_writer import McapEpisodeWriter
 from .rerun_adapter import RrdEpisodeWriter
 from .series import SeriesSpec
 
@@ -162,8 +163,8 @@ class EpisodeRecorder:
         """
         if len(time):
             self._call("write_block", time, steps, columns, seconds_to_nanoseconds(time))
-            if wait:
-                self._call("wait")
+            if wait:  # the .mcap writer returns once its chunk is in the file: only the .rrd waits
+                self._call("wait", only=RrdEpisodeWriter)
 
     def finish(self, meta: Mapping[str, Any], end: Mapping[str, Any]) -> None:
         """Write the end-of-episode metadata and close every file. Idempotent.
@@ -207,8 +208,10 @@ class EpisodeRecorder:
             path, error = errors[0]
             raise LoggingError(f"cannot finish {path}: {error}") from error
 
-    def _call(self, method: str, *arguments: Any) -> None:
+    def _call(self, method: str, *arguments: Any, only: type | None = None) -> None:
         for writer in list(self._writers):
+            if only is not None and not isinstance(writer, only):
+                continue
             try:
                 getattr(writer, method)(*arguments)
             except OSError as error:

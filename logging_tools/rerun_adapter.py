@@ -46,7 +46,7 @@ from rerun.chunk import RrdReader
 
 from .columns import DamagedPart, RawColumns, align_series, seconds_to_nanoseconds
 from .errors import foreign_file_error
-from .mcap_format import EPISODE_METADATA, meta_from_metadata_records
+from .mcap_schema import EPISODE_METADATA, meta_from_metadata_records
 from .piped_file import SUPPORTED as PIPES_SUPPORTED
 from .piped_file import PipedFile
 from .salvage import rrd_messages, series_gap

@@ -518,7 +518,7 @@ def test_a_damaged_log_is_a_data_error(tmp_path):
 
 
 def test_the_magic_bytes_match_the_log_writers():
-    from logging_tools.mcap_format import MCAP_MAGIC
+    from logging_tools.mcap_schema import MCAP_MAGIC
     from logging_tools.rerun_adapter import RRD_MAGIC
 
     assert (data_files.MCAP_MAGIC, data_files.RRD_MAGIC) == (MCAP_MAGIC, RRD_MAGIC)

@@ -187,9 +187,9 @@ def test_a_write_error_in_fit_and_compare_keeps_the_results(tmp_path, capsys, mo
     import errno
     import json
 
-    from logging_tools import mcap_format
+    from logging_tools import mcap_writer
 
-    original = mcap_format.McapEpisodeWriter.__init__
+    original = mcap_writer.McapEpisodeWriter.__init__
 
     def failing(self, stream, *args, **kwargs):
         class Full:
@@ -201,7 +201,7 @@ def test_a_write_error_in_fit_and_compare_keeps_the_results(tmp_path, capsys, mo
 
         original(self, Full(), *args, **kwargs)
 
-    monkeypatch.setattr(mcap_format.McapEpisodeWriter, "__init__", failing)
+    monkeypatch.setattr(mcap_writer.McapEpisodeWriter, "__init__", failing)
     from recorded_cases import CASES
 
     case = CASES["fopdt_delay"]

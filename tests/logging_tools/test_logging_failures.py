@@ -11,7 +11,7 @@ from logging_toy_envs import ToyDelayEnv, ToyDelayVectorEnv, constant_policy
 
 from logging_tools import EpisodeLogger, LogFailure, LoggingError, VectorEpisodeLogger, read_episode
 from logging_tools.cli import main
-from logging_tools.mcap_format import McapEpisodeWriter
+from logging_tools.mcap_writer import McapEpisodeWriter
 from logging_tools.piped_file import SUPPORTED as PIPES_SUPPORTED
 from logging_tools.rerun_adapter import RrdEpisodeWriter
 

@@ -160,7 +160,8 @@ def test_mcap_written_by_another_protobuf_writer_is_read_too(tmp_path):
     """proto3 leaves out zero fields, so payload lengths vary: the reader decodes with protobuf."""
     from mcap.writer import Writer
 
-    from logging_tools.mcap_format import SCHEMA_NAME, _message_class, series_file_descriptor_set
+    from logging_tools.mcap_reader import _message_class
+    from logging_tools.mcap_schema import SCHEMA_NAME, series_file_descriptor_set
 
     schema = series_file_descriptor_set()
     series = _message_class(schema)
