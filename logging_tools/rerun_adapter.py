@@ -1,11 +1,10 @@
-"""Every call into rerun-sdk lives here (written against rerun-sdk 0.41).
+"""Episode ``.rrd`` files: our layout written, read back and checked.
 
-Rerun's Python API changes with every minor release, so the rest of ``logging_tools`` only uses
-the small surface below: :class:`RrdEpisodeWriter` (one ``RecordingStream`` per episode, each
-with its own file sink; no global recording state), :func:`read_rrd_columns` (reads our own
-layout and the layout ``rerun mcap convert`` makes of our MCAP files),
-:func:`complete_prefix_length` (the part of an unfinished ``.rrd`` that holds whole messages) and
-the bundled command line (:func:`rerun_command`).
+Every call into rerun-sdk goes through :mod:`logging_tools.rerun_api`; this module holds what
+the layout means: :class:`RrdEpisodeWriter` (one recording per episode, each with its own file
+sink), :func:`read_rrd_columns` (reads our own layout and the layout ``rerun mcap convert``
+makes of our MCAP files), :func:`complete_prefix_length` (the part of an unfinished ``.rrd``
+that holds whole messages) and the bundled command line (:func:`run_rerun`).
 
 Layout of an episode ``.rrd``:
 
@@ -29,26 +28,29 @@ import json
 import os
 import struct
 import subprocess
-import sys
 import tempfile
-import threading
-import warnings
-from collections import OrderedDict
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-import pyarrow as pa
-import rerun as rr
-import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
 
 from .columns import DamagedPart, RawColumns, align_series, seconds_to_nanoseconds
 from .errors import foreign_file_error
 from .mcap_schema import EPISODE_METADATA, meta_from_metadata_records
 from .piped_file import SUPPORTED as PIPES_SUPPORTED
 from .piped_file import PipedFile
+from .rerun_api import (
+    BlueprintLayout,
+    EpisodeRecording,
+    SeriesView,
+    TextView,
+    TimeColumns,
+    make_blueprint,
+    read_chunks,
+    rerun_command,
+)
+from .rerun_api import application_id as recording_application_id
 from .salvage import rrd_messages, series_gap
 from .series import TIME_SERIES, SeriesSpec
 
@@ -90,244 +92,24 @@ PALETTE = (
 )
 
 
-class _DurationColumn:
-    """A ``TimeColumnLike`` of nanosecond durations, built without rerun's slow conversion.
-
-    ``rr.TimeColumn(duration=float_seconds)`` spends about a millisecond per 4096 rows inside
-    pyarrow's timedelta conversion; wrapping the int64 buffer as durations copies nothing.
-    """
-
-    def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
-        self._timeline = timeline
-        values = np.ascontiguousarray(nanoseconds, dtype=np.int64)
-        self._times = pa.Array.from_buffers(
-            pa.duration("ns"), len(values), [None, pa.py_buffer(values)]
-        )
-
-    def timeline_name(self) -> str:
-        return self._timeline
-
-    def as_arrow_array(self) -> pa.Array:
-        return self._times
-
-
 def entity_path(series_name: str) -> str:
     """Rerun entity path of a series: ``"obs/x"`` -> ``"/obs/x"``."""
     return "/" + series_name
 
 
-class _RecordingThreads:
-    """Frees the native threads of finished recordings.
-
-    In rerun-sdk 0.41 a ``RecordingStream`` keeps two native threads alive after ``disconnect()``
-    and after the Python object is gone, until a sweep of orphaned recordings runs. The sweep
-    flushes every open recording (about 0.2 ms each), so it runs once per batch of finished
-    recordings: when their number reaches a quarter of the open ones (at least 8).
-    """
-
-    open = 0
-    finished_since_sweep = 0
-
-    @classmethod
-    def opened(cls) -> None:
-        cls.open += 1
-
-    @classmethod
-    def finished(cls) -> None:
-        cls.open -= 1
-        cls.finished_since_sweep += 1
-        if cls.finished_since_sweep >= max(8, cls.open // 4):
-            cls.sweep()
-
-    @classmethod
-    def sweep(cls) -> None:
-        cls.finished_since_sweep = 0
-        cleanup = getattr(rr.bindings, "flush_and_cleanup_orphaned_recordings", None)
-        if cleanup is not None:
-            cleanup()
-
-
-class _LoggedMessages:
-    """Stands in for a ``RecordingStream`` and keeps what is logged to it, as arrow arrays.
-
-    ``log`` takes what ``RecordingStream.log`` takes; :meth:`replay` logs the same components
-    again to a real stream, without the archetypes' conversion to arrow.
-    """
-
-    def __init__(self) -> None:
-        self.messages: list[tuple[str, dict[Any, pa.Array], bool]] = []
-
-    def log(
-        self,
-        entity_path: str,
-        entity: Any,
-        *extra: Any,
-        static: bool = False,
-        strict: bool | None = None,
-    ) -> None:
-        if not isinstance(entity_path, str):
-            raise TypeError(f"entity path {entity_path!r} is not a string")
-        components: dict[Any, pa.Array] = {}
-        for item in (entity, *extra):
-            as_batches = getattr(item, "as_component_batches", None)
-            for batch in as_batches() if as_batches is not None else item:
-                array = batch.as_arrow_array()
-                if array is not None:
-                    components.setdefault(batch.component_descriptor(), array)
-        self.messages.append((entity_path, components, bool(static)))
-
-    def replay(self, stream: rr.RecordingStream) -> None:
-        """Log every kept message to ``stream``."""
-        native = stream.to_native()
-        for entity_path, components, static in self.messages:
-            rr.bindings.log_arrow_msg(
-                entity_path, components=components, static_=static, recording=native
-            )
-
-
-class _CachedBlueprint:
-    """A default blueprint logged once, sent to any number of recordings.
-
-    ``RecordingStream.send_blueprint`` builds the blueprint in a temporary stream each time
-    (about 4 ms: the archetypes, a stream and its threads), and that stream is never
-    disconnected, which leaves two native threads behind per call (rerun-sdk 0.41). This keeps
-    one blueprint stream and the blueprint's components as arrow arrays: :meth:`send` logs them
-    again into a fresh in-memory sink of that stream and hands the sink's messages to the
-    recording (rerun's send consumes them), well under a millisecond.
-
-    Every file then holds the same blueprint (same store id, same contents): a viewer that opens
-    several episodes of one layout sees one blueprint.
-    """
-
-    def __init__(self, blueprint: rrb.Blueprint) -> None:
-        from rerun.recording_stream import RecordingStream
-
-        self._messages = _LoggedMessages()
-        blueprint.to_blueprint()._log_to_stream(self._messages)
-        self._stream = RecordingStream._from_native(
-            rr.bindings.new_blueprint(
-                application_id=APPLICATION_ID,
-                make_default=False,
-                make_thread_default=False,
-                default_enabled=True,
-            )
-        )
-        self._lock = threading.Lock()
-        _RecordingThreads.opened()
-
-    def send(self, recording: rr.RecordingStream) -> None:
-        """Send the blueprint to ``recording`` as its active default."""
-        with self._lock:
-            stream = self._stream
-            stream.set_time("blueprint", sequence=0)  # a per-thread setting: set it every time
-            self._messages.replay(stream)
-            memory = stream.memory_recording()  # takes over what the stream holds
-            rr.bindings.send_blueprint(memory.storage, True, True, recording=recording.to_native())
-
-
-#: Blueprints kept for reuse, most recently used last: at most this many layouts.
-MAX_CACHED_BLUEPRINTS = 8
-
-_blueprints: OrderedDict[tuple, _CachedBlueprint] = OrderedDict()
-_blueprints_lock = threading.Lock()
-# Blueprints made before a fork: a forked child never touches (nor frees) their streams.
-_inherited_blueprints: list[_CachedBlueprint] = []
-
-
-def _cached_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> _CachedBlueprint:
-    """The :class:`_CachedBlueprint` of ``build_blueprint(layout, meta)``, made once per layout.
-
-    A blueprint dropped from the cache is left to the sweep of orphaned recordings (see
-    :class:`_RecordingThreads`), since another thread may still be sending it.
-    """
-    key = (os.getpid(), tuple(layout), tuple(meta.get("unknowns") or ()))
-    with _blueprints_lock:
-        for stale in [other for other in _blueprints if other[0] != key[0]]:
-            _inherited_blueprints.append(_blueprints.pop(stale))
-        cached = _blueprints.get(key)
-        if cached is not None:
-            _blueprints.move_to_end(key)
-            return cached
-    made = _CachedBlueprint(build_blueprint(layout, meta))
-    with _blueprints_lock:
-        cached = _blueprints.setdefault(key, made)  # another thread may have made it meanwhile
-        evicted = len(_blueprints) - MAX_CACHED_BLUEPRINTS
-        while len(_blueprints) > MAX_CACHED_BLUEPRINTS:
-            _blueprints.popitem(last=False)
-    for _ in range(max(evicted, 0) + (cached is not made)):
-        _RecordingThreads.finished()
-    return cached
-
-
-def _send_blueprint(
-    recording: rr.RecordingStream, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]
-) -> None:
-    """Send the default blueprint of ``layout`` to ``recording`` (see :class:`_CachedBlueprint`).
-
-    On a rerun version without the bindings used here, falls back to the public call.
-    """
-    try:
-        cached = _cached_blueprint(layout, meta)
-    except (AttributeError, ImportError, TypeError):
-        recording.send_blueprint(build_blueprint(layout, meta), make_active=True, make_default=True)
-        return
-    cached.send(recording)
-
-
 @functools.lru_cache(maxsize=16)
-def _series_lines(layout: tuple[SeriesSpec, ...]) -> _LoggedMessages:
-    """The static ``SeriesLines`` (names and colours) of every series of ``layout``, as arrow."""
-    messages = _LoggedMessages()
+def _series_styles(layout: tuple[SeriesSpec, ...]) -> tuple:
+    """(entity path, component names, colours) of every series of ``layout`` but the time."""
+    styles = []
     for spec in layout:
         if spec.name == TIME_SERIES:
             continue
         if spec.name == "info/truth":
-            colors = [TRUTH_COLOR] * spec.width
+            colors = (TRUTH_COLOR,) * spec.width
         else:
-            colors = [PALETTE[i % len(PALETTE)] for i in range(spec.width)]
-        messages.log(
-            entity_path(spec.name),
-            rr.SeriesLines(names=list(spec.labels), colors=colors),
-            static=True,
-        )
-    return messages
-
-
-@functools.lru_cache(maxsize=1)
-def _meta_descriptors() -> tuple[Any, Any, Any]:
-    """Rerun's descriptors of the metadata's components: the ``TextDocument``'s text and media
-    type, and the ``AnyValues`` JSON (:data:`META_COMPONENT`)."""
-    messages = _LoggedMessages()
-    messages.log(
-        META_ENTITY,
-        rr.TextDocument("-", media_type=rr.MediaType.MARKDOWN),
-        rr.AnyValues(**{META_COMPONENT: "{}"}),
-    )
-    by_name = {descriptor.component: descriptor for descriptor in messages.messages[0][1]}
-    return by_name["TextDocument:text"], by_name["TextDocument:media_type"], by_name[META_COMPONENT]
-
-
-@functools.lru_cache(maxsize=1)
-def _scalars_descriptor() -> Any:
-    """Rerun's component descriptor of ``Scalars:scalars``."""
-    return next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).component_descriptor()
-
-
-@functools.lru_cache(maxsize=32)
-def _list_offsets(count: int, width: int) -> pa.Array:
-    """Offsets of ``count`` lists of ``width`` values each, as an int32 arrow array."""
-    return pa.array(np.arange(count + 1, dtype=np.int32) * np.int32(width), pa.int32())
-
-
-def _scalars_column(values: np.ndarray) -> pa.Array:
-    """Values of shape (k, width) as the arrow array ``Scalars.columns`` makes: k lists of width."""
-    count, width = values.shape
-    flat = pa.array(np.ascontiguousarray(values, dtype=np.float64).reshape(-1), pa.float64())
-    return pa.ListArray.from_arrays(_list_offsets(count, width), flat)
-
-
-#: Largest number of values in one column sent without rerun's column API (int32 list offsets).
-_MAX_DIRECT_COLUMN_VALUES = 2**31 - 1
+            colors = tuple(PALETTE[i % len(PALETTE)] for i in range(spec.width))
+        styles.append((entity_path(spec.name), tuple(spec.labels), colors))
+    return tuple(styles)
 
 
 class RrdEpisodeWriter:
@@ -354,28 +136,20 @@ class RrdEpisodeWriter:
     ) -> None:
         self.path = Path(path)
         self._piped: PipedFile | None = None
-        self._recording = rr.RecordingStream(
-            APPLICATION_ID,
-            recording_id=recording_id,
-            make_default=False,
-            make_thread_default=False,
-            send_properties=False,  # the default properties carry a wall-clock start time
-            batcher_config=rr.ChunkBatcherConfig.NEVER(),  # our columns are already batched
-        )
+        names = {"application_id": APPLICATION_ID, "recording_id": recording_id}
+        names["recording_name"] = recording_name
         if stream is not None and PIPES_SUPPORTED:
             self._piped = PipedFile(stream, name=f"rrd-file {self.path.name}")
             try:
-                self._recording.save(self._piped.writer_path)
+                self._recording = EpisodeRecording(self._piped.writer_path, **names)
             finally:
                 self._piped.writer_opened()
         else:
             if stream is not None:
                 stream.close()
-            self._recording.save(str(self.path))
-        self._recording.send_recording_name(recording_name)
+            self._recording = EpisodeRecording(str(self.path), **names)
         self._closed = False
         self._send_time = True
-        _RecordingThreads.opened()
 
     def _raise_write_error(self) -> None:
         """Raise the error of a failed write to the file, if there was one."""
@@ -385,21 +159,14 @@ class RrdEpisodeWriter:
     def begin(self, layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> None:
         """Log the static styling, the metadata and the default blueprint."""
         self._send_time = meta.get("time_source") != "obs/t"
-        _series_lines(tuple(layout)).replay(self._recording)
+        self._recording.log_series_styles(_series_styles(tuple(layout)))
         self.write_meta(meta)
-        _send_blueprint(self._recording, layout, meta)
+        self._recording.send_blueprint(default_views(layout, meta))
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Log (or replace) the static metadata document and its JSON form."""
-        text, media_type, episode_json = _meta_descriptors()
-        components = {
-            text: pa.array([metadata_markdown(meta)], pa.utf8()),
-            media_type: pa.array(["text/markdown"], pa.utf8()),
-            episode_json: pa.array([json.dumps(meta, sort_keys=True)], pa.utf8()),
-        }
-        # What log(TextDocument(...), AnyValues(...)) sends, without the archetypes' conversions.
-        rr.bindings.log_arrow_msg(
-            META_ENTITY, components=components, static_=True, recording=self._recording.to_native()
+        self._recording.log_document(
+            META_ENTITY, metadata_markdown(meta), META_COMPONENT, json.dumps(meta, sort_keys=True)
         )
 
     def write_block(
@@ -429,27 +196,10 @@ class RrdEpisodeWriter:
         self._raise_write_error()  # stop sending once the file cannot take more
         if nanoseconds is None:
             nanoseconds = seconds_to_nanoseconds(time)
-        sim_time = _DurationColumn(SIM_TIME_TIMELINE, nanoseconds)
-        step = rr.TimeColumn(STEP_TIMELINE, sequence=steps)
-        indexes = [sim_time, step]
-        timelines = {
-            SIM_TIME_TIMELINE: sim_time.as_arrow_array(),
-            STEP_TIMELINE: step.as_arrow_array(),
-        }
+        times = TimeColumns(SIM_TIME_TIMELINE, nanoseconds, STEP_TIMELINE, steps)
         series = [(TIME_SERIES, time.reshape(-1, 1))] if self._send_time else []
-        series += columns
-        native = self._recording.to_native()
-        for name, values in series:
-            if values.size <= _MAX_DIRECT_COLUMN_VALUES:
-                # What send_columns(Scalars.columns(...)) sends, without its per-call conversions.
-                components = {_scalars_descriptor(): _scalars_column(values)}
-                rr.bindings.send_arrow_chunk(
-                    entity_path(name), timelines=timelines, components=components, recording=native
-                )
-            else:
-                self._recording.send_columns(
-                    entity_path(name), indexes=indexes, columns=rr.Scalars.columns(scalars=values)
-                )
+        for name, values in [*series, *columns]:
+            self._recording.send_scalars(entity_path(name), times, values)
 
     def wait(self) -> None:
         """Block until everything sent so far is written to the file.
@@ -479,8 +229,6 @@ class RrdEpisodeWriter:
         try:
             self._recording.disconnect()  # flushes first, then closes the file sink
         finally:
-            self._recording = None  # the last reference: lets the sweep free its threads
-            _RecordingThreads.finished()
             if self._piped is not None:
                 self._piped.close()
         self._raise_write_error()
@@ -493,7 +241,7 @@ class RrdEpisodeWriter:
             pass
 
 
-def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rrb.Blueprint:
+def default_views(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> BlueprintLayout:
     """The default view layout of an episode.
 
     Estimate vs truth per unknown (component k of ``action`` beside component k of
@@ -501,56 +249,54 @@ def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> rr
     input ``obs/u``, every other series in tabs, and the metadata document.
     """
     by_name = {spec.name: spec for spec in layout}
-    estimate_views: list[rrb.TimeSeriesView] = []
+    estimate_views: list[SeriesView] = []
     action, truth = by_name.get("action"), by_name.get("info/truth")
     if action is not None and truth is not None and action.width == truth.width:
         unknowns = list(meta.get("unknowns") or [])
         names = unknowns if len(unknowns) == action.width else list(action.labels)
         for k, unknown in enumerate(names):
-            visible = [j == k for j in range(action.width)]
+            visible = tuple(j == k for j in range(action.width))
             estimate_views.append(
-                rrb.TimeSeriesView(
+                SeriesView(
                     name=f"{unknown}: estimate vs truth",
                     origin="/",
-                    contents=["/action", "/info/truth"],
-                    overrides={
-                        "/action": rr.SeriesLines.from_fields(visible_series=visible),
-                        "/info/truth": rr.SeriesLines.from_fields(visible_series=visible),
-                    },
+                    contents=("/action", "/info/truth"),
+                    visible=(("/action", visible), ("/info/truth", visible)),
                 )
             )
     elif action is not None:
-        estimate_views.append(rrb.TimeSeriesView(name="action (estimate)", origin="/action"))
+        estimate_views.append(SeriesView(name="action (estimate)", origin="/action"))
     named_views = {
         "info/residual": "Δ switching function (info/residual)",
         "obs/x": "state x",
         "obs/u": "input u",
     }
     main_views = [
-        rrb.TimeSeriesView(name=title, origin=entity_path(name))
+        SeriesView(name=title, origin=entity_path(name))
         for name, title in named_views.items()
         if name in by_name
     ]
     shown = {"action", "info/truth", TIME_SERIES, "obs/t", *named_views}
     other_views = [
-        rrb.TimeSeriesView(name=spec.name, origin=entity_path(spec.name))
+        SeriesView(name=spec.name, origin=entity_path(spec.name))
         for spec in layout
         if spec.name not in shown
     ]
     if truth is not None and not estimate_views:
-        other_views.insert(0, rrb.TimeSeriesView(name="truth", origin="/info/truth"))
-    text_view = rrb.TextDocumentView(name="metadata", origin=META_ENTITY)
-    left = estimate_views + main_views[:1]
-    right = main_views[1:]
-    columns: list[Any] = []
-    if left:
-        columns.append(rrb.Vertical(*left))
-    if right:
-        columns.append(rrb.Vertical(*right))
-    columns.append(rrb.Tabs(text_view, *other_views))
-    return rrb.Blueprint(
-        rrb.Horizontal(*columns), rrb.TimePanel(timeline=SIM_TIME_TIMELINE), collapse_panels=False
+        other_views.insert(0, SeriesView(name="truth", origin="/info/truth"))
+    text_view = TextView(name="metadata", origin=META_ENTITY)
+    left = tuple(estimate_views + main_views[:1])
+    right = tuple(main_views[1:])
+    return BlueprintLayout(
+        columns=tuple(column for column in (left, right) if column),
+        tabs=(text_view, *other_views),
+        timeline=SIM_TIME_TIMELINE,
     )
+
+
+def build_blueprint(layout: Sequence[SeriesSpec], meta: Mapping[str, Any]) -> Any:
+    """The rerun blueprint of :func:`default_views` (a ``rerun.blueprint.Blueprint``)."""
+    return make_blueprint(default_views(layout, meta))
 
 
 def metadata_markdown(meta: Mapping[str, Any]) -> str:
@@ -629,12 +375,14 @@ def read_rrd_columns(path: Path, *, salvage: bool = False) -> RawColumns:
         if chunk.is_static:
             row_ids = batch.column(0).to_pylist()
             if entity == META_ENTITY and META_COMPONENT in names:
-                for row_id, value in zip(row_ids, batch.column(META_COMPONENT).to_pylist()):
+                for row_id, value in zip(
+                    row_ids, batch.column(META_COMPONENT).to_pylist(), strict=True
+                ):
                     if value and (latest_meta is None or row_id > latest_meta[0]):
                         latest_meta = (row_id, value[0])
             elif entity == CONVERTED_MCAP_METADATA_ENTITY:
                 for name in names[1:]:
-                    for row_id, value in zip(row_ids, batch.column(name).to_pylist()):
+                    for row_id, value in zip(row_ids, batch.column(name).to_pylist(), strict=True):
                         if value and (name not in mcap_metadata or row_id > mcap_metadata[name][0]):
                             mcap_metadata[name] = (
                                 row_id,
@@ -742,16 +490,15 @@ def _read_chunks(path: Path) -> tuple[list[Any], bool, int]:
     prefix_length, complete, damaged_at = _scan_frames(path)
     if damaged_at is not None:
         raise ValueError(f"message at byte {damaged_at} is damaged (its header makes no sense)")
-    with warnings.catch_warnings(), _without_file_name():
-        warnings.simplefilter("ignore")  # "RRD file has no footer" for unfinished files
+    with _without_file_name():
         if complete or prefix_length == os.path.getsize(path):
-            return list(RrdReader(path).stream()), complete, prefix_length
+            return read_chunks(path), complete, prefix_length
         # Cut inside a message by a killed writer: read the whole messages only.
         with tempfile.TemporaryDirectory() as directory:
             prefix_path = Path(directory) / "prefix.rrd"
             with open(path, "rb") as source, open(prefix_path, "wb") as target:
                 target.write(source.read(prefix_length))
-            return list(RrdReader(prefix_path).stream()), complete, prefix_length
+            return read_chunks(prefix_path), complete, prefix_length
 
 
 def _application_id(path: Path, length: int | None = None) -> str | None:
@@ -763,13 +510,7 @@ def _application_id(path: Path, length: int | None = None) -> str | None:
             with open(path, "rb") as source:
                 prefix_path.write_bytes(source.read(length))
             path = prefix_path
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                recordings = RrdReader(path).recordings()
-        except (RuntimeError, ValueError):
-            return None
-    return recordings[0].application_id if recordings else None
+        return recording_application_id(path)
 
 
 def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ...], str | None]:
@@ -794,9 +535,7 @@ def _salvaged_chunks(path: Path) -> tuple[list[Any], bool, tuple[DamagedPart, ..
 
         def read(body: bytes) -> list[Any]:
             part_path.write_bytes(header + body)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "RRD file has no footer"
-                return list(RrdReader(part_path).stream())
+            return read_chunks(part_path)
 
         whole = b"".join(
             data[offset : offset + _RRD_MESSAGE_HEADER.size + length]
@@ -854,7 +593,10 @@ def _step_span(chunk: Any) -> tuple[int, int] | None:
 
 
 def _series_agree(chunks: Sequence[Any]) -> bool:
-    """Whether no series of these chunks lacks steps that another has (see :func:`logging_tools.salvage.series_gap`)."""
+    """Whether no series of these chunks lacks steps that another has.
+
+    See :func:`logging_tools.salvage.series_gap`.
+    """
     per_series: dict[str, list[np.ndarray]] = {}
     for chunk in chunks:
         if _step_span(chunk) is not None:
@@ -911,19 +653,6 @@ def _scan_frames(path: Path) -> tuple[int, bool, int | None]:
         return offset, False, None
 
 
-def rerun_command() -> list[str]:
-    """The command that runs the rerun CLI bundled with rerun-sdk."""
-    try:
-        import rerun_cli
-
-        binary = Path(rerun_cli.__file__).with_name("rerun")
-        if binary.exists():
-            return [str(binary)]
-    except ImportError:
-        pass
-    return [sys.executable, "-m", "rerun"]
-
-
 def run_rerun(
     arguments: Sequence[str], *, timeout: float = 120.0
 ) -> subprocess.CompletedProcess[str]:
@@ -950,7 +679,10 @@ def convert_mcap_to_rrd_with_rerun(
 
 
 def viewer_command(paths: Sequence[Path], *, web: bool) -> list[str]:
-    """The command that opens ``paths`` in the Rerun viewer (``--web-viewer`` serves it over HTTP)."""
+    """The command that opens ``paths`` in the Rerun viewer.
+
+    With ``web``, ``--web-viewer`` serves the viewer over HTTP.
+    """
     command = [*rerun_command(), *(str(path) for path in paths)]
     if web:
         command.append("--web-viewer")

@@ -14,7 +14,8 @@ from logging_toy_envs import (
 from rerun.chunk import RrdReader
 
 from logging_tools import EpisodeLogger, VectorEpisodeLogger, read_episode
-from logging_tools.rerun_adapter import _LoggedMessages, build_blueprint
+from logging_tools.rerun_adapter import build_blueprint
+from logging_tools.rerun_api import _LoggedMessages
 from logging_tools.series import layout_from_json
 
 _UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
@@ -99,3 +100,13 @@ def test_vector_episodes_hold_the_blueprint_too(tmp_path):
     assert len(venv.files) >= 6
     for path in venv.files:
         assert blueprint_in_file(path) == expected, path.name
+
+
+def test_the_public_api_path_sends_the_same_blueprint(tmp_path, monkeypatch):
+    monkeypatch.setenv("DELAY_ID_RERUN_PUBLIC_API", "1")
+    env = EpisodeLogger(ToyDelayEnv(episode_steps=8), tmp_path, formats=("rrd",), flush_every=5)
+    for seed in range(2):
+        run_logged_episode(env, seed=seed)
+    env.close()
+    for path in env.files:
+        assert blueprint_in_file(path) == fresh_blueprint(path), path.name
