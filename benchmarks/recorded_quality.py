@@ -174,11 +174,14 @@ def main(argv=None) -> int:
     all_misses = []
     rows = [(name, ts, noise) for name in args.cases for ts in steps for noise in args.noise]
     jobs = args.jobs or os.cpu_count() or 1
-    columns = [list(c) for c in zip(*rows)] + [[seeds] * len(rows), [args.estimators] * len(rows)]
+    columns = [list(c) for c in zip(*rows, strict=True)] + [
+        [seeds] * len(rows),
+        [args.estimators] * len(rows),
+    ]
     with ProcessPoolExecutor(jobs) if jobs > 1 else contextlib.nullcontext() as pool:
         # both maps yield the rows in order, each as soon as it is done (the builtin lazily)
         results = pool.map(run_row, *columns) if pool else map(run_row, *columns)
-        for (name, ts, noise), cells in zip(rows, results):
+        for (name, ts, noise), cells in zip(rows, results, strict=True):
             for est, cell in cells.items():
                 if not cell["applicable"]:
                     reasons.setdefault((name, est), cell["reason"])

@@ -50,7 +50,8 @@ import pandas as pd
 #: Largest data file read, in bytes (1 GiB); a larger file is refused before it is opened.
 MAX_DATA_BYTES = 1 << 30
 
-#: The episode-log reader, ``"module:function"``: called as ``function(path, allow_incomplete=True)``
+#: The episode-log reader, ``"module:function"``: called as ``function(path,
+#: allow_incomplete=True)``
 #: and returning an object with ``time`` (steps,), ``data`` (series name -> (steps, ...) array),
 #: ``meta`` (dict) and ``complete`` (bool), like ``logging_tools.read_episode``.
 LOG_READER = "logging_tools:read_episode"
@@ -271,7 +272,8 @@ def _check_regular_file(source: str) -> None:
         raise DataError(
             source,
             "",
-            f"{_format_size(status.st_size)} is more than the {_format_cap(MAX_DATA_BYTES)} a data file may have "
+            f"{_format_size(status.st_size)} is more than the {_format_cap(MAX_DATA_BYTES)} a "
+            f"data file may have "
             "(delay_env.data_files.MAX_DATA_BYTES)",
         )
 
@@ -332,7 +334,8 @@ class _Table:
     meta: dict
 
     def load(self, names: list[str], time_name: str) -> dict[str, Any]:
-        """Name -> a pandas Series or numpy array of length K (``time_name`` is the time column's)."""
+        """Name -> a pandas Series or numpy array of length K (``time_name`` is the time
+        column's)."""
         raise NotImplementedError
 
     def label(self, row: int) -> str:
@@ -348,7 +351,8 @@ class _Table:
 
 
 class _CsvTable(_Table):
-    """Delimited text with a header row: delimiter, decimal mark and encoding sniffed from the start."""
+    """Delimited text with a header row: delimiter, decimal mark and encoding sniffed from the
+    start."""
 
     row_label = "line"
 
@@ -482,7 +486,8 @@ def _split(line: str, sep: str) -> list[str]:
 
 
 def _sniff_delimiter(header: str, lines: list[str]) -> str:
-    """The first of tab, ``;``, ``,``, whitespace that splits the header and every sample line alike."""
+    """The first of tab, ``;``, ``,``, whitespace that splits the header and every sample line
+    alike."""
     candidates = ["\t", ";", ",", WHITESPACE]
     widths = {sep: len(_split(header, sep)) for sep in candidates}
     for sep in candidates:
@@ -493,7 +498,8 @@ def _sniff_delimiter(header: str, lines: list[str]) -> str:
 
 
 def _sniff_decimal(sep: str, lines: list[str]) -> str:
-    """``","`` when the separator is not a comma and the sample's numbers use decimal commas only."""
+    """``","`` when the separator is not a comma and the sample's numbers use decimal commas
+    only."""
     if sep == ",":
         return "."
     cells = [cell.strip() for line in lines for cell in _split(line, sep)]
@@ -535,7 +541,7 @@ class _ParquetTable(_Table):
 
 
 class _NpzTable(_Table):
-    """A ``.npz`` archive: each 1-D array is a column; ``x``, ``xdot``, ``u``, ``udot`` also give ``x0``, ...
+    """A ``.npz`` archive: each 1-D array is a column; ``x`` and the like give ``x0``, ...
 
     A 2-D ``x`` of shape (K, n) gives ``x0..x{n-1}``; a 1-D one is ``x`` and ``x0``. An array named
     like a role (``x0``) wins over a column of a 2-D array. Other 2-D arrays of one column are
@@ -603,7 +609,8 @@ def _log_table(source: str) -> _Table:
         raise DataError(
             source,
             "",
-            f"the episode log was not finished by its writer; `delay-logs recover {source}` saves what it holds",
+            f"the episode log was not finished by its writer; `delay-logs recover {source}` saves "
+            f"what it holds",
         )
     return _LogTable(source, episode)
 
@@ -645,7 +652,8 @@ class _LogTable(_Table):
 
 
 def _floats(values: Any, width: int) -> np.ndarray:
-    """A JSON list of numbers (non-finite ones written as strings) as float64 (width,); NaN if unusable."""
+    """A JSON list of numbers (non-finite ones written as strings) as float64 (width,); NaN if
+    unusable."""
     try:
         numbers = np.array([float(value) for value in values], np.float64)
     except (TypeError, ValueError):
@@ -743,7 +751,8 @@ class _Spelling:
 
 
 def _parse_datetimes(texts: pd.Series) -> pd.Series:
-    """Date-time texts as UTC stamps (NaT where unparseable); one format first, then each on its own."""
+    """Date-time texts as UTC stamps (NaT where unparseable); one format first, then each on its
+    own."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         stamps = pd.to_datetime(texts, errors="coerce", utc=True)
@@ -761,7 +770,8 @@ def _nanoseconds(stamps: pd.Series) -> np.ndarray:
 
 
 def _parse_numbers(raw: Any, decimal: str = ".") -> tuple[np.ndarray, int | None]:
-    """float64 (K,) with NaN for missing and infinite cells, and the first row that is not a number."""
+    """float64 (K,) with NaN for missing and infinite cells, and the first row that is not a
+    number."""
     series = pd.Series(raw).reset_index(drop=True)
     if pd.api.types.is_bool_dtype(series) or (
         pd.api.types.is_numeric_dtype(series) and not pd.api.types.is_complex_dtype(series)

@@ -152,7 +152,7 @@ def _runs(missing: np.ndarray) -> list[tuple[int, int]]:
     """[a, b) index ranges of consecutive False entries."""
     ok = np.concatenate([[False], ~missing, [False]])
     edges = np.flatnonzero(np.diff(ok.astype(np.int8)))
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def past_steps(model: Scenario, dt: float) -> int:
@@ -339,7 +339,7 @@ def _truth(model: Scenario, recording: Recording, rows: slice, times: np.ndarray
 
 def bind(model: Scenario, recording: Recording, segment: Segment) -> RecordedEpisode:
     """The episode of `segment` of `recording` for `model` (see the module docstring)."""
-    n, p = model.states, model.inputs
+    p = model.inputs
     dt = recording.dt
     W = segment.past_points
     window = slice(segment.window, segment.stop)
@@ -419,7 +419,7 @@ def bind(model: Scenario, recording: Recording, segment: Segment) -> RecordedEpi
 def with_values(scenario: Scenario, theta: np.ndarray) -> Scenario:
     """`scenario` with its unknown parameters set to theta (U,) (constants): a model completed
     by an estimate, to analyse the data at it."""
-    values = dict(zip(scenario.unknown_names, np.asarray(theta, dtype=np.float64)))
+    values = dict(zip(scenario.unknown_names, np.asarray(theta, dtype=np.float64), strict=True))
     params = tuple(
         Param(p.name, value=float(values[p.name])) if p.name in values else p
         for p in scenario.params

@@ -135,8 +135,8 @@ def _step_histories(idx, ks, xs, slopes, thetas, hist, sigs, pi, pf, out, work):
             work,
             0,
         )
-        for l in range(n):
-            out[a, l] = delta[l]
+        for comp in range(n):
+            out[a, comp] = delta[comp]
 
 
 class _Histories:
@@ -180,8 +180,12 @@ class _Histories:
     def start(self, i: int, ep: RecordedEpisode) -> None:
         """Sub-env i starts `ep`: its recorded past, its input, its first sample."""
         wanted = signal_capacity(ep.scenario, [ep.signal])
-        if any(w > c for w, c in zip(wanted, self.capacity)):  # a longer input than so far
-            self.capacity = type(wanted)(*(max(w, c) for w, c in zip(wanted, self.capacity)))
+        if any(
+            w > c for w, c in zip(wanted, self.capacity, strict=True)
+        ):  # a longer input than so far
+            self.capacity = type(wanted)(
+                *(max(w, c) for w, c in zip(wanted, self.capacity, strict=True))
+            )
             self.signals[i] = ep.signal
             self._pack()
         else:

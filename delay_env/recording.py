@@ -18,7 +18,8 @@ The rule, from the rows of a :class:`~delay_env.data_files.RawTable` to the grid
    the cubic through the four complete samples of their *run* nearest the point (``a - 1``,
    ``a``, ``b``, ``b + 1``, shifted to stay inside the run; a run is complete samples whose
    consecutive intervals are all at most ``gap dt``; a run of 3 gives a parabola, of 2 a straight
-   line); else the point is missing (a gap). Held input channels take the value of ``a`` (zero-order hold).
+   line); else the point is missing (a gap). Held input channels take the value of ``a``
+   (zero-order hold).
    Derivative columns are interpolated like ``x``, ``truth_*`` columns linearly between their
    own finite samples with the same gap rule.
 5. ``hold="auto"``: an input channel is held (piecewise constant) when at least 80% of the
@@ -251,7 +252,10 @@ def resample(
             )[0][:, 0]
     complete_points = int(size - missing.sum())
     if complete_points < 2:
-        reason = f"too few complete samples ({complete_points} complete grid points of {size}; at least 2 are needed)"
+        reason = (
+            f"too few complete samples ({complete_points} complete grid points of {size}; "
+            "at least 2 are needed)"
+        )
         raise DataError(source, "", reason)
     parts, offset = {}, 0
     for name in present:
@@ -303,7 +307,7 @@ def _check_sizes(states: int, inputs: int) -> tuple[int, int]:
 
 
 def _grid_step(time: np.ndarray, dt: float | None) -> tuple[float, np.ndarray | None]:
-    """The grid step, and each row's grid index (K,) when every row is on the grid (rule 3), else None.
+    """The grid step, and each row's grid index (K,) if all rows are on the grid (rule 3), or None.
 
     Without ``dt`` the step is the median interval, but rows on a grid get the grid's own step:
     the span over its number of median steps (exact even where the intervals between large time
@@ -361,7 +365,8 @@ def _held_channels(inputs: np.ndarray, hold: str | bool) -> np.ndarray:
 
 
 def _place(points: np.ndarray, values: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Values (C, m) put at grid points (C,) of a NaN grid (size, m), and the missing mask (size,)."""
+    """Values (C, m) put at grid points (C,) of a NaN grid (size, m), and the missing mask
+    (size,)."""
     grid = np.full((size, values.shape[1]), np.nan)
     grid[points] = values
     missing = np.ones(size, bool)
@@ -455,9 +460,14 @@ def _jitter(time: np.ndarray, step: float, gap: float) -> float:
 
 
 def _noise(x: np.ndarray, missing: np.ndarray) -> np.ndarray:
-    """Per state, the robust standard deviation of third differences over complete runs, / sqrt(20); (n,)."""
+    """Per state, the robust standard deviation of third differences over complete runs, /
+    sqrt(20); (n,)."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], (~missing).astype(np.int8), [0]])))
-    runs = [(start, stop) for start, stop in zip(edges[::2], edges[1::2]) if stop - start >= 4]
+    runs = [
+        (start, stop)
+        for start, stop in zip(edges[::2], edges[1::2], strict=True)
+        if stop - start >= 4
+    ]
     if not runs:
         return np.zeros(x.shape[1])
     third = np.concatenate([np.diff(x[start:stop], 3, axis=0) for start, stop in runs])  # (D, n)

@@ -15,15 +15,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Union
 
 #: A number or the name of a parameter of ``[params]``.
-Ref = Union[float, str]
+Ref = float | str
 
 
 @dataclass(frozen=True)
 class Entry:
-    """One matrix entry: ``coefficient * params[param]``, or ``coefficient`` when `param` is None."""
+    """One matrix entry: ``coefficient * params[param]``, or ``coefficient`` when `param` is
+    None."""
 
     coefficient: float
     param: str | None = None
@@ -127,7 +127,8 @@ class Kernel:
 
 @dataclass(frozen=True)
 class Forcing:
-    """The known term ``W(t) = amplitude * sin(omega*t + phase)`` (Remark 1), amplitude shape (n,)."""
+    """The known term ``W(t) = amplitude * sin(omega*t + phase)`` (Remark 1), amplitude shape
+    (n,)."""
 
     amplitude: tuple[float, ...]
     omega: float = 0.0

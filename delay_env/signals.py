@@ -12,7 +12,8 @@ before t. Every input kind of ``docs/scenarios.md`` is this one form:
 - ``zero``: nothing; ``constant``: c; ``step``: one jump at ``at``;
 - ``multisine``: the given sines;
 - ``smooth_random``: ``components`` sines with omega uniform in [omega_min, omega_max], phase
-  uniform in [0, 2 pi) and positive weights summing to 1, scaled by ``amplitude`` (so |u| <= amplitude);
+  uniform in [0, 2 pi) and positive weights summing to 1, scaled by ``amplitude``
+  (so |u| <= amplitude);
 - ``piecewise_constant``: jumps every ``hold`` seconds on average (intervals uniform in
   [0.5, 1.5]·hold, rounded to the dt grid so the integrator keeps its order), levels uniform in
   [-amplitude, amplitude], from before ``-h_max`` to the episode's end.

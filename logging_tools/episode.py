@@ -149,7 +149,8 @@ def read_columns(path: str | os.PathLike[str], *, salvage: bool = False) -> tupl
     ):
         # A part that the reader skipped without noticing (an MCAP record of unknown kind, ...).
         reason = (
-            f"cannot be decoded as an episode log: its end record says {declared} steps, {len(columns.steps)} "
+            f"cannot be decoded as an episode log: its end record says {declared} steps, "
+            f"{len(columns.steps)} "
             "were read (a damaged part?); `delay-logs recover` reads around it"
         )
         raise file_error(NotALogFileError, path, reason)

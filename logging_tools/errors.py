@@ -44,7 +44,8 @@ class IncompleteLogError(LoggingError):
 
 
 class LogFileExistsError(LoggingError, FileExistsError):
-    """A log file already exists and the logger was told neither to overwrite nor to pick a new name."""
+    """A log file already exists and the logger was told neither to overwrite nor to pick a new
+    name."""
 
 
 _E = TypeVar("_E", bound=LoggingError)

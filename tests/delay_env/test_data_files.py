@@ -95,7 +95,7 @@ def write_csv(path: Path, rows: dict[str, np.ndarray], delimiter: str = ",") -> 
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream, delimiter=delimiter)
         writer.writerow(list(rows))
-        for values in zip(*rows.values()):
+        for values in zip(*rows.values(), strict=True):
             writer.writerow(["" if np.isnan(value) else repr(float(value)) for value in values])
     return path
 
@@ -176,7 +176,10 @@ def test_every_format_gives_the_same_recording(reference):
 
 
 def test_reading_a_csv_does_not_import_logging_tools():
-    code = "import sys, delay_env.data_files, delay_env.recording; print('logging_tools' in sys.modules)"
+    code = (
+        "import sys, delay_env.data_files, delay_env.recording; "
+        "print('logging_tools' in sys.modules)"
+    )
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
     )
@@ -219,7 +222,8 @@ def test_a_mapping_to_a_column_the_file_lacks_names_it(tmp_path):
         read_table(path, needed=["x0"], columns={"x0": "temp"})
     assert caught.value.where == "columns"
     assert str(caught.value) == (
-        f"{path}: columns: x0 = 'temp' names no column of the file (columns in the file: t, temperature)"
+        f"{path}: columns: x0 = 'temp' names no column of the file (columns in the file: t, "
+        f"temperature)"
     )
 
 
@@ -506,7 +510,8 @@ def test_an_unfinished_log_suggests_recovering_it(tmp_path, suffix):
     env.close()
     assert not read_episode(cut, allow_incomplete=True).complete
     assert _error_of(cut) == (
-        f"{cut}: the episode log was not finished by its writer; `delay-logs recover {cut}` saves what it holds"
+        f"{cut}: the episode log was not finished by its writer; `delay-logs recover {cut}` saves "
+        f"what it holds"
     )
 
 

@@ -67,7 +67,7 @@ def piecewise_integral(g, s, dt, t0):
     cuts = t0 + dt * np.arange(math.ceil((lo - t0) / dt), math.floor((hi - t0) / dt) + 1)
     edges = np.unique(np.concatenate([[lo, hi], cuts[(cuts > lo) & (cuts < hi)]]))
     total = 0.0
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         r = 0.5 * (a + b) + 0.5 * (b - a) * nodes
         total += 0.5 * (b - a) * float(np.dot(weights, g(r)))
     return total if s >= 0 else -total

@@ -21,7 +21,7 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> Path:
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(list(columns))
-        for values in zip(*columns.values()):
+        for values in zip(*columns.values(), strict=True):
             writer.writerow(["" if np.isnan(value) else repr(float(value)) for value in values])
     return path
 

@@ -123,7 +123,7 @@ def test_the_native_vector_env_refuses_step_before_reset_as_gymnasium_does():
     with pytest.raises(RuntimeError, match="before reset"):
         venv.step(np.ones((2, 1)))
     sync = gym.vector.SyncVectorEnv([lambda: gym.make("delay_env/Example1-v0")] * 2)
-    with pytest.raises(Exception):  # gymnasium's own
+    with pytest.raises(gym.error.ResetNeeded):  # gymnasium's own
         sync.step(np.ones((2, 1)))
 
 

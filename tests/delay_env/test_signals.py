@@ -10,6 +10,7 @@ delayed u inside the plant) is compared with the Python `InputSignal` it was pac
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -87,7 +88,7 @@ def expected(name: str, sig, t: np.ndarray):
     if name == "piecewise_constant":
         u = np.zeros((t.size, P))
         for m in range(P):
-            for tj, v in zip(sig.jump_t[m], sig.jump_v[m]):
+            for tj, v in zip(sig.jump_t[m], sig.jump_v[m], strict=True):
                 if np.isfinite(tj):
                     u[t >= tj, m] = v
         return u, np.zeros((t.size, P))
@@ -258,7 +259,7 @@ def test_core_integrates_a_delayed_piecewise_constant_input_exactly(with_past):
         if with_past and lo < 0.0 < hi:
             cuts.append(0.0)
         cuts = sorted(cuts)
-        return sum((b - a) * sig.value(0.5 * (a + b))[0] for a, b in zip(cuts, cuts[1:]))
+        return sum((b - a) * sig.value(0.5 * (a + b))[0] for a, b in itertools.pairwise(cuts))
 
     exact = np.array([integral(t) for t in tr.t[::7]])
     np.testing.assert_allclose(tr.x[::7, 0], exact, rtol=0, atol=1e-12)

@@ -46,7 +46,7 @@ def test_the_readme_command_finds_the_delays(tmp_path, capsys):
     assert code == 0
     assert out["estimator"] == "algorithm_c" and out["samples"] == 3001 and out["missing"] == 0
     assert out["unknowns"] == list(TRUTH)
-    for name, estimate, stderr in zip(out["unknowns"], out["estimate"], out["stderr"]):
+    for name, estimate, stderr in zip(out["unknowns"], out["estimate"], out["stderr"], strict=True):
         truth = TRUTH[name]
         assert abs(estimate - truth) < 0.005 * truth, (name, estimate)
         assert abs(estimate - truth) < 3 * stderr, (name, estimate, stderr)

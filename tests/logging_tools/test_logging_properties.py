@@ -1,4 +1,5 @@
-"""Property tests: any layout of observation and info arrays, any block size, round-trips exactly."""
+"""Property tests: any layout of observation and info arrays, any block size, round-trips
+exactly."""
 
 from __future__ import annotations
 

@@ -429,7 +429,10 @@ def test_an_rrd_that_cannot_be_read_past_a_damaged_header_keeps_what_precedes(
     damaged.write_bytes(bytes(data[: len(data) - 100]))  # the trailer is gone too
     assert main(["recover", str(damaged)]) == 0
     recovered = tmp_path / "damaged.recovered.rrd"
-    expected = f"recovered 700 steps from {damaged} into {recovered}; nothing could be read from the damaged message"
+    expected = (
+        f"recovered 700 steps from {damaged} into {recovered}; "
+        "nothing could be read from the damaged message"
+    )
     assert capsys.readouterr().out == f"{expected} at byte {offset} on\n"
     episode = read_episode(recovered)
     np.testing.assert_array_equal(episode.steps, np.arange(1, 701))

@@ -28,7 +28,7 @@ def test_same_seed_gives_identical_content(tmp_path):
         run_logged_episode(env, seed=11)
         env.close()
         paths.append(env.files)
-    for first, second in zip(*paths):
+    for first, second in zip(*paths, strict=True):
         time_a, data_a, meta_a = content(first)
         time_b, data_b, meta_b = content(second)
         np.testing.assert_array_equal(time_a, time_b)

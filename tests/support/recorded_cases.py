@@ -18,7 +18,8 @@ Cases:
 
 - ``state_input``: x' = -x + 0.5 x(t - h1) + u(t - h2), h1 = 1.23, h2 = 0.67, a smooth multisine u;
   unknowns h1, h2 (one state, a state and an input delay).
-- ``two_states``: x1' = -x1 + x2(t - h1), x2' = -2 x2 + u(t - h2), h1 = 0.81, h2 = 0.47; unknowns h1, h2.
+- ``two_states``: x1' = -x1 + x2(t - h1), x2' = -2 x2 + u(t - h2), h1 = 0.81, h2 = 0.47;
+  unknowns h1, h2.
 - ``fopdt_delay``: a first-order plant with dead time, T x' = -x + K u(t - L), T = 2 s,
   K = 1.5, L = 0.83 s, in a step test: u piecewise constant, its steps on the 0.1 s grid;
   unknown L.

@@ -114,14 +114,14 @@ def constant_delay_breakpoints(delays: Sequence[float], t_end: float, extra=()) 
     if delays:
         counts = [int(math.floor(t_end / d)) + 1 for d in delays]
         for combo in itertools.product(*(range(c) for c in counts)):
-            t = sum(k * d for k, d in zip(combo, delays))
+            t = sum(k * d for k, d in zip(combo, delays, strict=True))
             if t < t_end:
                 points.add(round(t, 12))
     points.update(float(e) for e in extra if 0.0 < e < t_end)
     pts = np.array(sorted(points))
     limit = min(delays) if delays else t_end
     refined = [pts[0]]
-    for a, b in zip(pts[:-1], pts[1:]):
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
         pieces = int(math.ceil((b - a) / limit - 1e-12))
         refined.extend(a + (b - a) * np.arange(1, pieces + 1) / pieces)
     return np.asarray(refined)
@@ -134,7 +134,10 @@ def varying_delay_breakpoints(h: Callable[[float], float], t_end: float) -> np.n
     pts = [0.0]
     while pts[-1] < t_end:
         prev = pts[-1]
-        lag = lambda t: t - h(t) - prev  # noqa: E731
+
+        def lag(t: float, prev: float = prev) -> float:
+            return t - h(t) - prev
+
         hi = prev + 1.0
         while lag(hi) <= 0.0:
             hi += 1.0
@@ -161,7 +164,7 @@ def solve_method_of_steps(
     sol = Solution(past, x0)
     x = sol.x0.copy()
     bps = np.asarray(breakpoints, dtype=np.float64)
-    for a, b in zip(bps[:-1], bps[1:]):
+    for a, b in zip(bps[:-1], bps[1:], strict=True):
         if b <= a:
             continue
         sol._mid = 0.5 * (a + b)
@@ -205,7 +208,7 @@ def kernel_integral(
     cuts.update(e for e in sol.starts if t - upper < e < t - lower)
     edges = np.array(sorted(cuts))
     total = np.zeros(sol.n)
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         if b - a <= 1e-15:
             continue
         s = 0.5 * (a + b) + 0.5 * (b - a) * GL_NODES
