@@ -151,7 +151,7 @@ def standard_errors(
     )
     A = np.zeros((U, U))
     B = np.zeros((U, U))
-    for r, S in zip(residuals, sensitivities):
+    for r, S in zip(residuals, sensitivities, strict=True):
         A += np.einsum("kni,nm,kmj->ij", S, sigma_inv, S)
         z = np.einsum("kni,nm,km->ki", S, sigma_inv, r)
         B += _bartlett(z, lag)

@@ -50,8 +50,8 @@ def window_targets(hist, i, ks, q, measured, pi, pf, out):
     n = hist.shape[3]
     dt = pf[core._fseg(pi, core.FS_SCAL)]
     norm = 0.0
-    for l in range(1, q + 1):
-        norm += 2.0 * l * l
+    for lag in range(1, q + 1):
+        norm += 2.0 * lag * lag
     for a in range(ks.shape[0]):
         k = ks[a]
         for j in range(n):
@@ -59,9 +59,9 @@ def window_targets(hist, i, ks, q, measured, pi, pf, out):
                 out[a, j] = hist[k % M, i, core.H_XDR, j]
             else:
                 acc = 0.0
-                for l in range(1, q + 1):
-                    ahead = hist[(k + l) % M, i, core.H_X, j]
-                    acc += l * (ahead - hist[(k - l) % M, i, core.H_X, j])
+                for lag in range(1, q + 1):
+                    ahead = hist[(k + lag) % M, i, core.H_X, j]
+                    acc += lag * (ahead - hist[(k - lag) % M, i, core.H_X, j])
                 out[a, j] = acc / (dt * norm)
 
 
@@ -166,7 +166,7 @@ def grid_search(
 
 @register
 class LeastSquares(BaselineEstimator):
-    r"""Windowed prediction-error fit over a delay grid, refined by Gauss-Newton (offline reference).
+    r"""Windowed prediction-error fit on a delay grid, refined by Gauss-Newton (offline reference).
 
     Description
     -----------

@@ -45,6 +45,15 @@ def _folded(sc: Scenario, e: Entry, name: str, where: str) -> float:
     return float(e.coefficient) * float(prm.value)
 
 
+def _keep_rows(matrix, keep):
+    """The rows of a term's matrix (None: none) whose index is in `keep`; the others zero."""
+    if matrix is None:
+        return None
+    return tuple(
+        row if j in keep else tuple(Entry(0.0) for _ in row) for j, row in enumerate(matrix)
+    )
+
+
 def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
     """The identifier's model of eq. (14) for a scenario with unknown delays.
 
@@ -72,7 +81,7 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
     B_h = {h: np.zeros((n, p)) for h in delays}
     rest: list[Term] = []
     for t_idx, term in enumerate(sc.terms):
-        for label, matrix in (("A", term.A), ("B", term.B)):
+        for matrix in (term.A, term.B):
             for row in matrix or ():
                 hit = [e.param for e in row if e.param in delays]
                 if hit:
@@ -92,16 +101,9 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
                         target[j, col] += _folded(sc, e, name, where)
         keep = [j for j in range(n) if j not in moved]
         if keep:
-
-            def strip(matrix):
-                if matrix is None:
-                    return None
-                return tuple(
-                    row if j in keep else tuple(Entry(0.0) for _ in row)
-                    for j, row in enumerate(matrix)
-                )
-
-            rest.append(dataclasses.replace(term, A=strip(term.A), B=strip(term.B)))
+            rest.append(
+                dataclasses.replace(term, A=_keep_rows(term.A, keep), B=_keep_rows(term.B, keep))
+            )
     for ker in sc.kernels:
         for matrix in (ker.A, ker.B):
             for row in matrix or ():
@@ -328,7 +330,9 @@ class MultiDelay(IdentifierBase):
         """The fictitious-term weights alpha_q per unknown delay, shape (N, m) each."""
         return {
             h: self._id_theta[:, cols].copy()
-            for (tau, cols, _, _), h in zip([p for p in self._plan if p[0] is not None], self._taus)
+            for (_, cols, _, _), h in zip(
+                [p for p in self._plan if p[0] is not None], self._taus, strict=True
+            )
         }
 
     @property
