@@ -328,6 +328,27 @@ def _scalars_column(values: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(_list_offsets(count, width), flat)
 
 
+class _DurationColumn(rr.TimeColumnLike):
+    """A ``TimeColumnLike`` (rerun's public protocol) of nanosecond durations.
+
+    ``rr.TimeColumn(duration=...)`` spends about a millisecond per 4096 rows inside pyarrow's
+    timedelta conversion; wrapping the int64 buffer as durations copies nothing.
+    """
+
+    def __init__(self, timeline: str, nanoseconds: np.ndarray) -> None:
+        self._timeline = timeline
+        values = np.ascontiguousarray(nanoseconds, dtype=np.int64)
+        self._times = pa.Array.from_buffers(
+            pa.duration("ns"), len(values), [None, pa.py_buffer(values)]
+        )
+
+    def timeline_name(self) -> str:
+        return self._timeline
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._times
+
+
 class TimeColumns:
     """The time columns of a block of rows: a duration timeline and a sequence timeline.
 
@@ -348,9 +369,8 @@ class TimeColumns:
         sequence_timeline: str,
         sequence: np.ndarray,
     ) -> None:
-        durations = np.ascontiguousarray(nanoseconds, dtype=np.int64).view("timedelta64[ns]")
         self.indexes = (
-            rr.TimeColumn(duration_timeline, duration=durations),
+            _DurationColumn(duration_timeline, nanoseconds),
             rr.TimeColumn(sequence_timeline, sequence=sequence),
         )
         self.arrays = {column.timeline_name(): column.as_arrow_array() for column in self.indexes}
