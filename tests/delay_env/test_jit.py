@@ -9,7 +9,15 @@ from numba.core.dispatcher import Dispatcher
 from delay_env.jit import literal_specialisations, typed_by_type
 
 KERNEL_MODULES = (
-    "delay_env.core",
+    "delay_env.core.group_step",
+    "delay_env.core.history",
+    "delay_env.core.inputs",
+    "delay_env.core.layout",
+    "delay_env.core.observe",
+    "delay_env.core.residual",
+    "delay_env.core.rhs",
+    "delay_env.core.shared",
+    "delay_env.core.steppers",
     "delay_env.recorded_env",
     "estimators._sliding_kernels",
     "estimators.baselines._base",

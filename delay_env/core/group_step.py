@@ -1,0 +1,461 @@
+"""One batch step of the sub-envs at the same grid point, in four phases (RK4's midpoint, its end,
+the stored point, the observation), each computing its shared lookups once and then looping
+over the sub-envs (`_step_group`).
+"""
+
+from __future__ import annotations
+
+from .decorators import _hot, _hot_inline
+from .history import _history_push_inline, _history_push_sized
+from .layout import (
+    D_E,
+    D_KJ,
+    D_M,
+    D_P,
+    D_P_,
+    D_Q,
+    D_T,
+    D_U,
+    FS_SCAL,
+    H_X,
+    H_XDR,
+    IS_EOFF,
+    IS_P2COL,
+    IS_TDIDX,
+    _dim,
+    _fseg,
+    _iseg,
+    _row_layout,
+    _shared_layout,
+    _slot_offsets,
+)
+from .observe import _observe, _observe_constants, truth_values
+from .residual import _observe_residual, _residual_constants, _residual_entries
+from .rhs import _affine_apply, _needs_two_sided, param_values_at, plant_rhs, step_s_refs
+from .shared import _env_rhs, _own_lookup, _rhs_constants, _shared_lookups
+
+#: 1/6 as a constant: a multiplication costs a fraction of a division
+_SIXTH = 1.0 / 6.0
+
+
+@_hot_inline
+def _group_offsets(pi, pf, k):
+    """What the phases of `_step_group` share: sizes, offsets in G, GI and a work row, the
+    step's start time and ring slot."""
+    (n, Tn, E, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs, _, _) = (
+        _shared_layout(pi)
+    )
+    p = _dim(pi, D_P)
+    P = _dim(pi, D_P_)
+    M = _dim(pi, D_M)
+    dt = pf[_fseg(pi, FS_SCAL)]
+    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, ownr, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
+    return (
+        n,
+        p,
+        dt,
+        k * dt,
+        k & (M - 1),
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        _slot_offsets(n, Tn, E, go_mid, gio_mid)[5],
+        _slot_offsets(n, Tn, E, go_end, gio_end)[5],
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        rhsr + n + n * n,
+        ownr,
+    )
+
+
+@_hot
+def _group_midpoint(
+    lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI
+):
+    """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
+    midpoint, the lookups there, RK4's k1, k2 and k3."""
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
+    param_values_at(tn + 0.5 * dt, pi, pf, theta, 0, False, G, pvo)
+    step_s_refs(tn + 0.5 * dt, pi, pf, G, pvo, G, sro)
+    if method == 0:
+        _shared_lookups(tn + 0.5 * dt, k, pi, pf, G, pvo, sro, go_mid, GI, gio_mid)
+    ec = _rhs_constants(pi, go_mid, gio_mid)
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        k1 = base + k1r
+        for comp in range(n):
+            work[k1 + comp] = hist[bk, i, H_XDR, comp]
+        if method == 0:
+            # classical RK4 on the dense history
+            fo = base + rhsr
+            xso = base + xsr
+            _env_rhs(
+                tn + 0.5 * dt,
+                i,
+                k,
+                hist,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                G,
+                sro,
+                GI,
+                work,
+                fo,
+                base + wr,
+                jac0,
+                pvo,
+                ec,
+            )
+            for comp in range(n):
+                work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + comp]
+            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + n)
+            for comp in range(n):
+                work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + n + comp]
+            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
+
+
+@_hot
+def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI):
+    """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
+    param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
+    _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
+    ec = _rhs_constants(pi, go_end, gio_end)
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        k1 = base + k1r
+        fo = base + rhsr
+        xso = base + xsr
+        x1 = base + x1r
+        _env_rhs(
+            tn + dt,
+            i,
+            k,
+            hist,
+            sigs,
+            i * sw,
+            pi,
+            pf,
+            G,
+            sro,
+            GI,
+            work,
+            fo,
+            base + wr,
+            jac0,
+            pvo,
+            ec,
+        )
+        if method == 0:
+            for comp in range(n):
+                work[xso + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + 2 * n + comp]
+            _affine_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
+            for comp in range(n):
+                work[x1 + comp] = hist[bk, i, H_X, comp] + dt * _SIXTH * (
+                    work[k1 + comp]
+                    + 2.0 * work[k1 + n + comp]
+                    + 2.0 * work[k1 + 2 * n + comp]
+                    + work[k1 + 3 * n + comp]
+                )
+        else:
+            for comp in range(n):
+                work[x1 + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + comp]
+        _affine_apply(work, fo, G, a0_end, n, x1, base + dxlr)
+
+
+@_hot
+def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G):
+    """Phase 3: the right derivative at t_k+1 (two-sided where a delayed value jumps) and the
+    new grid point stored."""
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
+    M = _dim(pi, D_M)
+    jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
+    two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        base = i * row
+        x1 = base + x1r
+        dxl = base + dxlr
+        dxr = base + dxrr
+        if two_sided or (jumps and _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, i * sw)):
+            pv = base + pvr
+            param_values_at(tn + 1.5 * dt, pi, pf, theta, 0, False, work, pv)
+            step_s_refs(tn + 1.5 * dt, pi, pf, work, pv, work, base + sr2r)
+            param_values_at(tn + dt, pi, pf, theta, 0, False, work, pv)
+            # lookups up to t_k+1 are interpolations once the point is stored
+            _history_push_inline(hist, i, k + 1, work, x1, work, dxl, work, dxl, pi, pf)
+            plant_rhs(
+                tn + dt,
+                work,
+                x1,
+                hist,
+                i,
+                k + 1,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                work,
+                pv,
+                theta,
+                0,
+                False,
+                work,
+                base + sr2r,
+                work,
+                dxr,
+                jac0,
+                False,
+                work,
+                base + rhsr,
+            )
+        else:
+            for comp in range(n):
+                work[dxr + comp] = work[dxl + comp]
+        _history_push_sized(hist, i, k + 1, work, x1, work, dxl, work, dxr, n, M, dt)
+        kstep[i] = k + 1
+
+
+@_hot
+def _group_observe(
+    lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row, out, jac0, G, GI
+):
+    """Phase 4: the observations at t_k+1 = (k + 1) dt; G[pvo:] holds the true parameter
+    values there (from phase 2)."""
+    (
+        n,
+        p,
+        dt,
+        tn,
+        bk,
+        pvo,
+        sro,
+        sro_obs,
+        go_mid,
+        gio_mid,
+        go_end,
+        gio_end,
+        go_obs,
+        gio_obs,
+        a0_mid,
+        a0_end,
+        pvr,
+        sr2r,
+        k1r,
+        xsr,
+        x1r,
+        dxlr,
+        dxrr,
+        rhsr,
+        wr,
+        ownr,
+    ) = _group_offsets(pi, pf, k)
+    U = _dim(pi, D_U)
+    t = (k + 1) * dt
+    for r in range(max(_dim(pi, D_T) * n, 1)):
+        G[sro_obs + r] = t + 1.0  # right limits, as the observed x'(t)
+    _shared_lookups(t, k + 1, pi, pf, G, pvo, sro_obs, go_obs, GI, gio_obs)
+    # the lookups at estimated delays, one tight loop over the sub-envs before the rest
+    tdidx0 = _iseg(pi, IS_TDIDX)
+    eoff0 = _iseg(pi, IS_EOFF)
+    p2c0 = _iseg(pi, IS_P2COL)
+    span = 7 + 2 * n
+    sc = _fseg(pi, FS_SCAL)
+    lc = (_dim(pi, D_M), dt, pf[sc + 1], pf[sc + 4], pf[sc + 5])
+    for r in range(_dim(pi, D_T) * n):
+        didx = pi[tdidx0 + r]
+        if pi[eoff0 + r] == pi[eoff0 + r + 1] or didx < 0 or pi[p2c0 + didx] < 0:
+            continue
+        c = pi[p2c0 + didx]
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span, lc)
+    if p == 0 and _dim(pi, D_Q) == 0:
+        _residual_entries(pi, pf, G, GI, go_obs, gio_obs)
+    truth_o = _shared_layout(pi)[-2] - max(U, 1)
+    truth_values(pi, pf, G, pvo, G, truth_o)
+    sw_obs = _slot_offsets(n, max(_dim(pi, D_T) * n, 1), max(_dim(pi, D_E), 1), go_obs, gio_obs)[6]
+    nrow = 2 * n
+    noise_row = ((k + 1) % block) * nrow
+    uor = _row_layout(n, p, _dim(pi, D_P_), _dim(pi, D_T))[9]
+    oc = _observe_constants(pi, pf)
+    rc = _residual_constants(pi, pf, go_obs, gio_obs)
+    for i in range(lo, hi):
+        if gid[i] != g:
+            continue
+        _observe(
+            i,
+            k + 1,
+            hist,
+            sigs,
+            i * sw,
+            pi,
+            pf,
+            noise,
+            i * block * nrow + noise_row,
+            out,
+            work,
+            i * row + uor,
+            G[sw_obs],
+            G,
+            truth_o,
+            oc,
+        )
+        if U > 0:
+            _observe_residual(
+                i,
+                k + 1,
+                hist,
+                sigs,
+                i * sw,
+                pi,
+                pf,
+                out,
+                theta,
+                i * U,
+                work,
+                i * row,
+                jac0,
+                G,
+                pvo,
+                GI,
+                go_obs,
+                gio_obs,
+                rc,
+            )
+
+
+@_hot
+def _step_group(
+    lo,
+    hi,
+    gid,
+    g,
+    k,
+    theta,
+    hist,
+    kstep,
+    sigs,
+    sw,
+    pi,
+    pf,
+    noise,
+    block,
+    method,
+    work,
+    row,
+    out,
+    jac0,
+    G,
+    GI,
+):
+    """Step by dt the sub-envs lo <= i < hi with gid[i] == g, all at grid point k: each phase
+    computes its shared lookups once, then loops over the sub-envs."""
+    _group_midpoint(
+        lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI
+    )
+    _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI)
+    _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, row, jac0, G)
+    _group_observe(
+        lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, noise, block, work, row, out, jac0, G, GI
+    )
