@@ -2,10 +2,11 @@
 
 `DelayIdVectorEnv`'s core reads the scenario's structure (terms, entries, delays, inputs,
 kernels) from packed arrays at every step, computes what the sub-envs at one grid point share
-once, then loops over them (`delay_env.core`, "Batch step"). This script writes Example 1's step by hand (scalar
-state, the two-sided logic left out because the window it times holds no discontinuity), runs
-both from the same state for the same steps, checks that they agree, and prints ns per sub-env
-step of each: the hand kernel is the floor a scenario-specialised core could reach.
+once, then loops over them (`delay_env.core`, "Batch step"). This script writes Example 1's
+step by hand (scalar state, the two-sided logic left out because the window it times holds no
+discontinuity), runs both from the same state for the same steps, checks that they agree, and
+prints ns per sub-env step of each: the hand kernel is the floor a scenario-specialised core
+could reach.
 
     python benchmarks/core_floor.py [--num-envs 1024] [--steps 200] [--repeats 7]
 """
@@ -162,7 +163,8 @@ def main(argv=None) -> None:
     print(f"| generic core (`step_envs`) | {generic_ns:.0f} | {generic_ns / hand_ns:.1f}x |")
     print(f"| hand-written Example 1 | {hand_ns:.0f} | 1.0x |")
     print(
-        f"\nLargest relative difference of x, x', residual, error, reward over the window: {worst:.1e}"
+        "\nLargest relative difference of x, x', residual, error, reward over the window: "
+        f"{worst:.1e}"
     )
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
 import json
 import math
 from pathlib import Path
@@ -141,7 +142,7 @@ def test_example1_observed_order(method, order):
         errors.append(max(errs))
     slope = observed_order(dts, errors)
     assert abs(slope - order) <= 0.15, (errors, slope)
-    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert all(a > b for a, b in itertools.pairwise(errors)), errors
 
 
 def test_example1_history_between_grid_points():
@@ -161,7 +162,7 @@ def test_example1_history_between_grid_points():
     tr = simulate(load_scenario(with_changes("example1", dt=0.01, duration=4.0)))
     ts = np.array([0.0033, 0.5071, 0.9987, 1.0041, 1.777, 2.3333, 3.9001])
     x, _ = tr.at(ts)
-    for t, v in zip(ts, x[:, 0]):
+    for t, v in zip(ts, x[:, 0], strict=True):
         assert abs(v - exact(t)) <= 1e-8, (t, v, exact(t))
     xp, dxp = tr.at([-0.5, -0.001])
     assert np.all(xp == 0.0) and np.all(dxp == 0.0)
@@ -245,7 +246,7 @@ def test_offgrid_delays_against_method_of_steps():
     errors = grid_errors(offgrid_dict(), ref, [0.04, 0.02, 0.01], every=0.04, t_end=8.0)
     scale = np.abs(ref(np.linspace(0, 8, 801))).max()
     assert errors[-1] <= 1e-8 * scale, errors
-    for coarse, fine in zip(errors, errors[1:]):
+    for coarse, fine in itertools.pairwise(errors):
         assert 12.0 <= coarse / fine <= 21.0, errors
     tr = simulate(load_scenario(offgrid_dict()))
     u = np.array([offgrid_u(t) for t in tr.t])
@@ -282,7 +283,7 @@ def test_offgrid_jump_costs_the_order_but_stays_bounded():
     )
     dts = [0.04, 0.02, 0.01, 0.005]
     errors = grid_errors(d, ref, dts, every=0.04, t_end=8.0)
-    for dt, e in zip(dts, errors):
+    for dt, e in zip(dts, errors, strict=True):
         assert e <= 0.2 * dt, (dt, e)
     assert errors[-1] < errors[0] / 4
 
@@ -336,7 +337,7 @@ def test_time_varying_delay_against_method_of_steps():
     errors = grid_errors(d, ref, [0.04, 0.02, 0.01], every=0.04, t_end=8.0)
     scale = np.abs(ref(np.linspace(0, 8, 801))).max()
     assert errors[-1] <= 1e-8 * scale, errors
-    for coarse, fine in zip(errors, errors[1:]):
+    for coarse, fine in itertools.pairwise(errors):
         assert 12.0 <= coarse / fine <= 21.0, errors
     d["unknown"] = {"h": {"min": 0.0, "max": 2.0}}
     tr = simulate(load_scenario(d))
@@ -536,7 +537,7 @@ def test_forcing_and_per_equation_delays(case):
     )
     errors = grid_errors(d, ref, [0.04, 0.02, 0.01], every=0.04, t_end=6.0)
     assert errors[-1] <= 1e-8, errors
-    for coarse, fine in zip(errors, errors[1:]):
+    for coarse, fine in itertools.pairwise(errors):
         assert 12.0 <= coarse / fine <= 21.0, errors
 
 
@@ -611,7 +612,7 @@ def test_example3_table_past_against_method_of_steps():
     d = scenario_to_dict(sc)
     errors = grid_errors(d, ref, [0.05, 0.025, 0.0125], every=0.05, t_end=6.0)
     assert errors[-1] <= 1e-8, errors
-    for coarse, fine in zip(errors, errors[1:]):
+    for coarse, fine in itertools.pairwise(errors):
         assert 12.0 <= coarse / fine <= 21.0, errors
 
 
@@ -661,9 +662,9 @@ def test_kernel_of_the_input_against_quadrature(name):
         t = tr.t[k]
         cuts = sorted({t - x for x in xi_w} | {j for j in jumps if t - 0.9 < j < t - 0.1})
         total = 0.0
-        for a, b in zip(cuts, cuts[1:]):
+        for a, b in itertools.pairwise(cuts):
             total += quad(
-                lambda s: np.interp(t - s, xi_w, v_w) * 1.5 * sig.value(s)[0],
+                lambda s, t=t: np.interp(t - s, xi_w, v_w) * 1.5 * sig.value(s)[0],
                 a,
                 b,
                 epsabs=1e-14,
@@ -709,7 +710,11 @@ def test_kernel_of_a_slow_sine_input(omega):
     for k in (0, 37, 50, 100):
         t = tr.t[k]
         exact = quad(
-            lambda s: (t - s) * math.sin(omega * s + 0.5), t - 1.0, t, epsabs=1e-14, epsrel=1e-12
+            lambda s, t=t: (t - s) * math.sin(omega * s + 0.5),
+            t - 1.0,
+            t,
+            epsabs=1e-14,
+            epsrel=1e-12,
         )[0]
         assert abs(tr.xdot[k, 0] - exact) <= 1e-12, (t, tr.xdot[k, 0], exact)
 
@@ -754,7 +759,7 @@ def test_time_varying_coefficients_against_method_of_steps():
     errors = grid_errors(d, ref, [0.04, 0.02, 0.01], every=0.04, t_end=6.0)
     assert errors[-1] <= 1e-8, errors
     # the table's kinks sit on the grid, so the order survives them
-    for coarse, fine in zip(errors, errors[1:]):
+    for coarse, fine in itertools.pairwise(errors):
         assert 12.0 <= coarse / fine <= 21.0, errors
 
 
