@@ -12,11 +12,21 @@ inlines the callee and folds them as before.
 The hook is numba's `Dispatcher.get_call_template`, the method through which a caller's type
 inference asks the callee for a signature; `tests/delay_env/test_jit.py` fails if a numba release
 stops calling it (a literal specialisation would appear again).
+
+**Cache freshness.** numba's on-disk cache of a function is dropped when the function's own
+source file changes, not when a function it calls (and inlines) changes in another file. The
+simulation core is a package of several modules whose kernels inline each other, and every
+kernel of the project calls into it, so a kernel made here is also keyed by a digest of the
+core package's sources (`core_sources_digest`): an edit anywhere in `delay_env.core`
+recompiles every cached kernel instead of leaving stale machine code behind.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numba as nb
@@ -29,9 +39,32 @@ def kernel(**options: Any) -> Callable:
     jit = nb.njit(cache=True, nogil=True, **options)
 
     def decorate(fn: Callable) -> Callable:
-        return typed_by_type(jit(fn))
+        return keyed_by_core_sources(typed_by_type(jit(fn)))
 
     return decorate
+
+
+#: the simulation core's sources: every kernel inlines some of them
+CORE_SOURCES = Path(__file__).resolve().parent / "core"
+
+
+@functools.cache
+def core_sources_digest() -> str:
+    """SHA-256 of the core package's sources (`CORE_SOURCES`, its ``*.py`` in name order)."""
+    digest = hashlib.sha256()
+    for path in sorted(CORE_SOURCES.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def keyed_by_core_sources(dispatcher):
+    """Make ``dispatcher``'s on-disk cache stale when any source of the core changes, not only
+    its own file (numba's index keeps the stamp it was written with and drops the entries
+    when it differs)."""
+    cache_file = dispatcher._cache._cache_file
+    cache_file._source_stamp = (cache_file._source_stamp, core_sources_digest())
+    return dispatcher
 
 
 def typed_by_type(dispatcher):

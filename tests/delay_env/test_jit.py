@@ -68,3 +68,16 @@ def test_every_kernel_of_the_project_is_made_by_kernel(name):
         and "get_call_template" not in vars(obj)
     ]
     assert plain == [], f"{name}: compiled with numba.njit directly: {plain}"
+
+
+def test_a_kernel_cache_is_keyed_by_the_core_sources():
+    """An edit in one module of the core makes the cached kernels of all of them stale: each
+    kernel's cache stamp holds the digest of the core's sources (numba alone checks only the
+    kernel's own file, so a caller would keep an inlined copy of an edited callee)."""
+    from delay_env.core import history, steppers
+    from delay_env.jit import core_sources_digest
+
+    for dispatcher in (steppers.step_envs, steppers.step_envs_parallel, history.history_value):
+        own, digest = dispatcher._cache._cache_file._source_stamp
+        assert digest == core_sources_digest()
+        assert own != digest
