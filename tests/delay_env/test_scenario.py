@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from strategies import valid_scenario_dicts  # this folder's (pytest puts it on sys.path)
 
 import delay_env
 from delay_env.scenario import (
@@ -31,11 +32,6 @@ from delay_env.scenario_types import (
     Param,
     Unknown,
 )
-
-try:
-    from .strategies import valid_scenario_dicts
-except ImportError:  # tests/ is not a package: pytest puts this folder on sys.path
-    from strategies import valid_scenario_dicts
 
 # The example of docs/scenarios.md, verbatim.
 EXAMPLE1_DOC = """

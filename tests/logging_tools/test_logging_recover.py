@@ -17,7 +17,7 @@ from pathlib import Path
 import mcap.reader
 import numpy as np
 import pytest
-from logging_toy_envs import REPOSITORY_ROOT, ToyDelayEnv, constant_policy
+from logging_toy_envs import ToyDelayEnv, constant_policy
 
 from logging_tools import EpisodeLogger, NotALogFileError, read_episode
 from logging_tools.cli import main
@@ -25,9 +25,15 @@ from logging_tools.conversion import recover
 
 FLUSH_EVERY = 100
 
+# the child imports the toy envs of this folder (the packages come from the installed project)
+CHILD_ENV = {
+    **os.environ,
+    "PYTHONPATH": os.pathsep.join(
+        filter(None, [str(Path(__file__).parent), os.environ.get("PYTHONPATH")])
+    ),
+}
+
 CHILD = """
-import sys
-sys.path[:0] = [{root!r}, {tests!r}]
 from logging_toy_envs import ToyDelayEnv, constant_policy
 from logging_tools import EpisodeLogger
 env = EpisodeLogger(ToyDelayEnv(episode_steps=10**9), {log_dir!r}, flush_every={flush_every})
@@ -56,12 +62,12 @@ def replay(steps: int) -> dict[str, np.ndarray]:
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_recover_saves_every_step_up_to_the_last_flush(tmp_path, capsys):
     script = textwrap.dedent(CHILD).format(
-        root=str(REPOSITORY_ROOT),
-        tests=str(Path(__file__).parent),
         log_dir=str(tmp_path),
         flush_every=FLUSH_EVERY,
     )
-    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=CHILD_ENV
+    )
     reported = 0
     try:
         for line in child.stdout:

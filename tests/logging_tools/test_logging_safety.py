@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import subprocess
 import sys
 import textwrap
@@ -10,10 +11,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from logging_toy_envs import REPOSITORY_ROOT, FailingToyEnv, ToyDelayEnv, run_logged_episode
+from logging_toy_envs import FailingToyEnv, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, LoggingError, read_episode
 from logging_tools.errors import IncompleteLogError
+
+# the child imports the toy envs of this folder (the packages come from the installed project)
+CHILD_ENV = {
+    **os.environ,
+    "PYTHONPATH": os.pathsep.join(
+        filter(None, [str(Path(__file__).parent), os.environ.get("PYTHONPATH")])
+    ),
+}
 
 
 def content(path: Path):
@@ -97,8 +106,6 @@ def test_close_and_garbage_collection_finish_an_unfinished_episode(tmp_path):
 def test_interpreter_exit_finishes_the_files(tmp_path):
     script = textwrap.dedent(
         f"""
-        import sys
-        sys.path[:0] = [{str(REPOSITORY_ROOT)!r}, {str(Path(__file__).parent)!r}]
         import numpy as np
         from logging_toy_envs import ToyDelayEnv
         from logging_tools import EpisodeLogger
@@ -108,7 +115,7 @@ def test_interpreter_exit_finishes_the_files(tmp_path):
             env.step(np.zeros(2))
         """
     )
-    subprocess.run([sys.executable, "-c", script], check=True, timeout=120)
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=120, env=CHILD_ENV)
     for path in sorted(tmp_path.iterdir()):
         episode = read_episode(path)
         assert episode.num_steps == 100 and episode.meta["end"]["closed_by"] == "interpreter exit"
@@ -166,8 +173,6 @@ def test_finished_episodes_leave_no_threads_behind(tmp_path):
 def test_two_processes_never_write_the_same_file(tmp_path):
     script = textwrap.dedent(
         f"""
-        import sys
-        sys.path[:0] = [{str(REPOSITORY_ROOT)!r}, {str(Path(__file__).parent)!r}]
         from logging_toy_envs import ToyDelayEnv, run_logged_episode
         from logging_tools import EpisodeLogger
         for _ in range(2):
@@ -176,7 +181,7 @@ def test_two_processes_never_write_the_same_file(tmp_path):
             env.close()
         """
     )
-    children = [subprocess.Popen([sys.executable, "-c", script]) for _ in range(2)]
+    children = [subprocess.Popen([sys.executable, "-c", script], env=CHILD_ENV) for _ in range(2)]
     assert [child.wait(timeout=120) for child in children] == [0, 0]
     names = sorted(path.name for path in tmp_path.iterdir())
     stems = ["toy__seed9__ep0"] + [f"toy__seed9__ep0-{i}" for i in range(1, 4)]
