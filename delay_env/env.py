@@ -224,9 +224,8 @@ class DelayIdEnv(gym.Env):
     | w      | (n,)  | the known forcing W(t) (only with forcing)     | (-inf, inf)  |
 
     Every array of a step's observation and of its ``info`` (``truth``, ``residual``,
-    ``error``) is a slice of one float64 row made for that step, at the same place every step;
-    ``metadata["row_views"]`` says so, and an episode logger copies the row alone
-    (``logging_tools.wrappers.ROW_VIEWS``). A subclass that overrides ``step`` does not say so.
+    ``error``) is a slice of one float64 row made for that step, at the same place every step
+    (an episode logger sees that and copies the row alone).
 
     ## Rewards
 
@@ -248,12 +247,12 @@ class DelayIdEnv(gym.Env):
 
     ## Arguments
 
-    | argument          | type                      | default   | meaning                           |
-    |-------------------|---------------------------|-----------|-----------------------------------|
-    | scenario          | str, Path, dict, Scenario | required  | built-in name, file or parsed dict|
-    | method            | str                       | "rk4"     | "rk4" or "euler"                  |
-    | divergence_bound  | float                     | 1e8       | |x| that ends an episode          |
-    | render_mode       | str or None               | None      | "rgb_array" draws a figure        |
+    | argument         | type                      | default  | meaning                            |
+    |------------------|---------------------------|----------|------------------------------------|
+    | scenario         | str, Path, dict, Scenario | required | built-in name, file or parsed dict |
+    | method           | str                       | "rk4"    | "rk4" or "euler"                   |
+    | divergence_bound | float                     | 1e8      | |x| that ends an episode           |
+    | render_mode      | str or None               | None     | "rgb_array" draws a figure         |
 
     >>> import gymnasium as gym, delay_env
     >>> env = gym.make("delay_env/Example1-v0")
@@ -299,13 +298,6 @@ class DelayIdEnv(gym.Env):
         self._U = sc.action_size
         self._action_shape = (self._U,)
         self._obs_keys = observation_keys(sc, lay)
-        if (
-            type(self).step is DelayIdEnv.step
-            and type(self)._observation is DelayIdEnv._observation
-        ):
-            # Every observation and info array of a step is a slice of that step's fresh output
-            # row, at the same place every step: an episode logger may copy the row alone.
-            self.metadata = {**self.metadata, "row_views": True}
         self._n_steps = sc.n_steps
         self._rngs = None
         self._done = True

@@ -517,14 +517,46 @@ def test_long_episode_wraps_the_ring_and_stays_correct():
     assert env._plant.hist.shape[0] < 300
 
 
-def test_row_views_are_declared_only_by_the_env_s_own_step():
-    """A subclass that overrides ``step`` may return anything: it does not inherit the word."""
+def test_an_episode_logger_copies_the_env_s_row_alone_and_a_subclass_s_arrays_as_returned(
+    tmp_path, monkeypatch
+):
+    """The logger finds at the first step that every array is a slice of one row and copies the
+    row alone each step, through ``gym.make``'s wrappers; a subclass that replaces ``x`` by a new
+    array at every even step is logged with its ``x`` there, not the row's."""
+    from logging_tools import EpisodeLogger, read_episode
+    from logging_tools.buffers import SharedRow
 
     class Rescaled(DelayIdEnv):
         def step(self, action):
             obs, reward, terminated, truncated, info = super().step(action)
-            return {**obs, "x": 2.0 * obs["x"]}, reward, terminated, truncated, info
+            if self._plant.kstep[0] % 2 == 0:
+                obs = {**obs, "x": 2.0 * obs["x"]}
+            return obs, reward, terminated, truncated, info
 
-    assert DelayIdEnv("example1").metadata["row_views"] is True
-    assert "row_views" not in Rescaled("example1").metadata
-    assert "row_views" not in DelayIdEnv.metadata  # the class's own dict is left alone
+    fast_steps = []  # per step, whether every array was a view of the step's row
+    base_of = SharedRow.base_of
+
+    def recording_base_of(self, observation, info):
+        base = base_of(self, observation, info)
+        fast_steps.append(base is not None)
+        return base
+
+    monkeypatch.setattr(SharedRow, "base_of", recording_base_of)
+    scenario = builtin_dict("example1", duration=0.05)
+    for env, doubled in (
+        (gym.make("delay_env/DelayID-v0", scenario=scenario), False),
+        (Rescaled(scenario), True),
+    ):
+        fast_steps.clear()
+        logger = EpisodeLogger(env, tmp_path / str(doubled), ("mcap",), flush_every=16)
+        obs, info = logger.reset(seed=0)
+        xs = []
+        for _ in range(50):
+            obs, _, terminated, truncated, info = logger.step(info.get("truth", np.ones(1)))
+            xs.append(obs["x"].copy())
+        logger.close()
+        assert terminated or truncated
+        assert logger._shared_row is not None
+        assert fast_steps == [not doubled or step % 2 == 1 for step in range(1, 51)]
+        logged = read_episode(logger.files[0]).data["obs/x"]
+        np.testing.assert_array_equal(logged, np.stack(xs))  # what step returned

@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from delay_env import DelayIdEnv, DelayIdVectorEnv, load_scenario
+from logging_tools.buffers import shared_base_offsets
 
 try:
     from .strategies import valid_scenario_dicts
@@ -123,11 +124,10 @@ def _places(
 
 @settings(max_examples=40, **SETTINGS)
 @given(d=valid_scenario_dicts(max_states=3, max_inputs=2, stable=True), seed=st.integers(0, 2**16))
-def test_every_step_returns_views_of_one_fresh_row_as_its_metadata_declares(d, seed):
-    """``metadata["row_views"]``: each step's observation and info arrays are slices of one new
-    row, each at the same place every step (episode loggers copy the row alone on that word)."""
+def test_every_step_returns_views_of_one_fresh_row_at_the_same_places(d, seed):
+    """Each step's observation and info arrays are slices of one new row, each at the same
+    place every step: what an episode logger checks to copy the row alone."""
     env = DelayIdEnv(d)
-    assert env.metadata["row_views"] is True
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     bases, first_places = [], None
@@ -142,6 +142,7 @@ def test_every_step_returns_views_of_one_fresh_row_as_its_metadata_declares(d, s
         assert all(base is not earlier for earlier in bases)  # made for this step
         places = _places(arrays, base)
         assert places == (first_places or places)
+        assert shared_base_offsets(list(arrays.values()))[0] is base  # what the logger finds
         first_places, bases = places, [*bases, base]
         if terminated or truncated:
             break

@@ -201,7 +201,8 @@ class SharedRowToyEnv(ToyDelayEnv):
         ``"copies"`` (separate arrays), ``"mixed"`` (a row, but ``x`` a separate array),
         ``"wider"`` (a (1, 14) row with every entry three places further on), ``"missing"``
         (a row without ``info["residual"]``), ``"reused"`` (the same row object every such
-        step, overwritten: an env with one output buffer).
+        step, overwritten: an env with one output buffer), ``"reversed"`` (a (1, 11) row with
+        the entries in the opposite order: the same shape, other places).
     """
 
     ROW_KEYS = (
@@ -233,7 +234,8 @@ class SharedRowToyEnv(ToyDelayEnv):
         flat[:] = -1.0  # the values that are not logged
         position = shift
         parts = {"obs": observation, "info": info}
-        for part, key in self.ROW_KEYS:
+        keys = self.ROW_KEYS[::-1] if layout == "reversed" else self.ROW_KEYS
+        for part, key in keys:
             size = parts[part][key].size
             flat[position : position + size] = parts[part][key]
             parts[part][key] = flat[position : position + size]

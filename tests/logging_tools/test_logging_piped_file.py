@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from logging_toy_envs import ToyDelayEnv
 
-from logging_tools import EpisodeLogger, piped_file, read_episode, wrappers
+from logging_tools import EpisodeLogger, logger_core, piped_file, read_episode
 
 pytestmark = pytest.mark.skipif(
     not piped_file.SUPPORTED, reason="pipes cannot be opened by path here"
@@ -71,7 +71,7 @@ def test_a_collection_in_the_copying_thread_finishes_the_files_in_another(tmp_pa
 
     def collect_here():  # what the garbage collector would do in a copying thread
         piped_file._thread_state.copying = True
-        wrappers._close_garbage_collected(env._open)
+        logger_core.close_garbage_collected(env._open)
 
     thread = threading.Thread(target=collect_here)
     thread.start()

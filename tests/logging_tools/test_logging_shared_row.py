@@ -1,6 +1,7 @@
-"""The shared-row fast path: an env whose arrays are slices of one row per step is logged with one
-copy per step, and logs exactly what the per-series path logs, step by step; an env that declares
-that layout (``ROW_VIEWS``) has fewer arrays checked, but only behind pass-through wrappers."""
+"""The shared-row fast path: an env whose arrays are slices of one row per step is found out at
+the first step and logged with one copy per step, and logs exactly what the per-series path
+logs, step by step; every logged array is checked each step, so a wrapper that replaces one, or
+a step laid out otherwise, is logged as it returns."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, RecordEpisodeS
 from logging_toy_envs import SharedRowToyEnv, ToyDelayEnv, run_logged_episode
 
 from logging_tools import EpisodeLogger, read_episode
-from logging_tools.wrappers import ROW_VIEWS, declares_row_views, shared_base_offsets
+from logging_tools.buffers import SharedRow, shared_base_offsets
 
 SERIES = (
     "obs/t",
@@ -73,7 +74,7 @@ def assert_logged(env, expected):
 def test_a_row_per_step_takes_the_fast_path_and_logs_the_same_as_separate_arrays(tmp_path):
     shared, record = log_episode(SharedRowToyEnv, tmp_path / "shared")
     separate, separate_record = log_episode(ToyDelayEnv, tmp_path / "separate")
-    assert shared._uses_shared_row and not separate._uses_shared_row
+    assert shared._shared_row is not None and separate._shared_row is None
     expected = expected_series(record)
     for name, values in expected_series(separate_record).items():
         np.testing.assert_array_equal(expected[name], values, err_msg=name)  # the same episode
@@ -97,16 +98,14 @@ def test_steps_whose_arrays_do_not_share_the_row_are_logged_series_by_series(
 ):
     env_class = globals()[env_class] if isinstance(env_class, str) else env_class
     env, record = log_episode(env_class, tmp_path, layouts=layouts)
-    assert env._uses_shared_row
-    assert (env._hot_row_plan is None) == (
-        env_class is SharedRowToyEnv
-    )  # scalars: the general path
+    assert checked_keys(env) == ALL_KEYS
+    assert env._plan_template.others == (env_class is SharedRowToyEnv)  # its scalar "diverged"
     assert_logged(env, expected_series(record))
 
 
 def test_an_env_that_starts_with_separate_arrays_never_takes_the_fast_path(tmp_path):
     env, record = log_episode(SharedRowToyEnv, tmp_path, layouts=("copies", "row"))
-    assert not env._uses_shared_row
+    assert env._shared_row is None
     assert_logged(env, expected_series(record))
 
 
@@ -135,12 +134,6 @@ class RowOnlyToyEnv(SharedRowToyEnv):
         return observation, reward, terminated, truncated, info
 
 
-class DeclaredRowToyEnv(RowOnlyToyEnv):
-    """A :class:`RowOnlyToyEnv` of one layout, ``"row"``, that declares it (``ROW_VIEWS``)."""
-
-    metadata = {**SharedRowToyEnv.metadata, ROW_VIEWS: True}
-
-
 class DoubledX(gym.ObservationWrapper):
     """From the third step on, every other step's ``x`` is replaced by a new array: what is
     logged must be this, not the value in the env's row."""
@@ -165,42 +158,71 @@ def pass_through_stack(env):
     )
 
 
+ALL_KEYS = ["t", "x", "u", "truth", "residual", "error"]
+
+
 def checked_keys(logger):
-    """The observation and info keys whose ``.base`` the fast path checks every step, after the
-    first observation array's; None when the fast path does not apply."""
-    plan = logger._hot_row_plan
-    if plan is None:
+    """The observation and info keys whose ``.base`` the fast path checks every step (the
+    first observation array's first); None when the first step had no shared row."""
+    shared = logger._shared_row
+    if shared is None:
         return None
-    return [] if plan[5] is None else [*plan[5], *plan[6]]
+    return [shared.first_key, *shared.observation_keys, *shared.info_keys]
 
 
-def test_the_declaration_is_seen_through_pass_through_wrappers_only():
-    declared = DeclaredRowToyEnv()
-    assert declares_row_views(declared) and declares_row_views(pass_through_stack(declared))
-    assert not declares_row_views(SharedRowToyEnv())
-    assert not declares_row_views(DoubledX(declared))
-    assert not declares_row_views(pass_through_stack(DoubledX(declared)))
+def log_counting_fast_steps(monkeypatch, env_class, directory, **kwargs):
+    """:func:`log_episode`, with the number of steps that took the fast path and that did not."""
+    taken = {"fast": 0, "series by series": 0}
+    base_of = SharedRow.base_of
 
-    class CountingTimeLimit(TimeLimit):  # a subclass may change what passes
-        pass
+    def counting_base_of(self, observation, info):
+        base = base_of(self, observation, info)
+        taken["series by series" if base is None else "fast"] += 1
+        return base
 
-    assert not declares_row_views(CountingTimeLimit(declared, max_episode_steps=10))
-    undeclared = DeclaredRowToyEnv()
-    undeclared.metadata = {ROW_VIEWS: "yes"}  # only True declares
-    assert not declares_row_views(undeclared)
-
-
-def test_a_declared_env_has_one_array_checked_per_step_and_is_logged_the_same(tmp_path):
-    env, record = log_episode(DeclaredRowToyEnv, tmp_path / "declared", wrap=pass_through_stack)
-    assert env._uses_shared_row and checked_keys(env) == []
-    assert_logged(env, expected_series(record))
-    undeclared, _ = log_episode(RowOnlyToyEnv, tmp_path / "undeclared", wrap=pass_through_stack)
-    assert checked_keys(undeclared) == ["x", "u", "truth", "residual", "error"]
+    monkeypatch.setattr(SharedRow, "base_of", counting_base_of)
+    env, record = log_episode(env_class, directory, **kwargs)
+    return env, record, taken
 
 
-def test_a_wrapper_that_replaces_an_array_of_a_declared_env_is_logged_as_it_returns(tmp_path):
-    env, record = log_episode(
-        DeclaredRowToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env))
+def test_behind_pass_through_wrappers_every_step_takes_the_fast_path(tmp_path, monkeypatch):
+    env, record, taken = log_counting_fast_steps(
+        monkeypatch, RowOnlyToyEnv, tmp_path, wrap=pass_through_stack
     )
-    assert checked_keys(env) == ["x", "u", "truth", "residual", "error"]
+    assert checked_keys(env) == ALL_KEYS and not env._plan_template.others
+    assert taken == {"fast": 50, "series by series": 0}
+    assert_logged(env, expected_series(record))
+
+
+def test_a_wrapper_that_replaces_an_array_is_logged_as_it_returns(tmp_path, monkeypatch):
+    env, record, taken = log_counting_fast_steps(
+        monkeypatch, RowOnlyToyEnv, tmp_path, wrap=lambda env: pass_through_stack(DoubledX(env))
+    )
+    assert checked_keys(env) == ALL_KEYS
+    assert taken == {"fast": 26, "series by series": 24}  # x doubled at steps 3, 5, ..., 49
     assert_logged(env, expected_series(record))  # the doubled x, which is not in the env's row
+
+
+def test_each_episode_s_first_step_checks_the_places_in_the_row(tmp_path, monkeypatch):
+    """An episode whose row has the first one's shape but other places is logged series by
+    series: a fast step would copy each value into another series' slot."""
+    env = EpisodeLogger(RowOnlyToyEnv(episode_steps=20), tmp_path, flush_every=16)
+    run_logged_episode(env, seed=1)
+    assert checked_keys(env) == ALL_KEYS
+    env.env.layouts = ("reversed",)
+    taken, base_of = [], SharedRow.base_of
+    monkeypatch.setattr(
+        SharedRow, "base_of", lambda self, *step: taken.append(1) or base_of(self, *step)
+    )
+    record = run_logged_episode(env, seed=2)
+    env.close()
+    assert env._plan is None and not taken  # no fast step was tried
+    episode = read_episode(env.files[-1])
+    for key in ("t", "x", "u"):
+        np.testing.assert_array_equal(
+            episode.data[f"obs/{key}"], np.stack([o[key] for o in record["obs"]]), err_msg=key
+        )
+    for key in ("truth", "residual", "error"):
+        np.testing.assert_array_equal(
+            episode.data[f"info/{key}"], np.stack([i[key] for i in record["info"]]), err_msg=key
+        )
