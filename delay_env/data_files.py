@@ -39,13 +39,23 @@ import re
 import stat
 import warnings
 import zipfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from .data_cells import MISSING_MARKERS, is_number, parse_numbers, parse_time
+from .data_messages import (
+    DataError,
+    column_listing,
+    describe_role,
+    format_cap,
+    format_size,
+    quote_cell,
+)
 
 #: Largest data file read, in bytes (1 GiB); a larger file is refused before it is opened.
 MAX_DATA_BYTES = 1 << 30
@@ -60,7 +70,6 @@ LOG_READER = "logging_tools:read_episode"
 LOG_ERROR = "logging_tools:LoggingError"
 
 #: Cell texts (any case) that mean "no value", besides the empty cell.
-MISSING_MARKERS = ("nan", "-nan", "na", "n/a", "null", "none", "#n/a")
 
 CSV_SUFFIXES = (".csv", ".txt", ".tsv", ".dat")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -84,29 +93,6 @@ WHITESPACE = r"\s+"
 _SNIFF_BYTES = 1 << 18
 _HEAD_BYTES = 4096
 _CONTROL_BYTES = bytes([*range(0, 9), *range(14, 32), 127])
-
-
-class DataError(ValueError):
-    """A data file that cannot be used, with a one-line message ``source: where: reason``.
-
-    Parameters
-    ----------
-    source : str
-        The file, as given.
-    where : str
-        The place in it (``"line 14, column x0"``, ``"columns"``), or ``""`` for the whole file.
-    reason : str
-        What is wrong.
-    """
-
-    def __init__(self, source: str, where: str, reason: str) -> None:
-        self.source = _one_line(source)
-        self.where = _one_line(where)
-        self.reason = _one_line(reason)
-        super().__init__(": ".join(part for part in (self.source, self.where, self.reason) if part))
-
-    def __reduce__(self):
-        return type(self), (self.source, self.where, self.reason)
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,24 +170,24 @@ def read_table(
     table = _open_table(source)
     for role, name in mapping.items():
         if name not in table.available:
-            listing = _listing(table.available)
+            available = column_listing(table.available)
             raise DataError(
-                source, "columns", f"{role} = {name!r} names no column of the file ({listing})"
+                source, "columns", f"{role} = {name!r} names no column of the file ({available})"
             )
     wanted = {role: mapping.get(role, role) for role in dict.fromkeys(["t", *needed, *optional])}
     for role in ["t", *needed]:
         if wanted[role] not in table.available:
             need = "every data file needs a time column" if role == "t" else "the model needs it"
             raise DataError(
-                source, f"column {role}", f"missing ({need}; {_listing(table.available)})"
+                source, f"column {role}", f"missing ({need}; {column_listing(table.available)})"
             )
     present = {role: name for role, name in wanted.items() if name in table.available}
     raw = table.load(list(dict.fromkeys(present.values())), present["t"])
 
     def where(row: int, role: str) -> str:
-        return f"{table.label(row)}, column {_describe(role, present[role])}"
+        return f"{table.label(row)}, column {describe_role(role, present[role])}"
 
-    time, start, t0 = _parse_time(
+    time, start, t0 = parse_time(
         source, raw[present["t"]], lambda row: where(row, "t"), table.decimal
     )
     start = table.first_text(present["t"]) or start
@@ -212,11 +198,11 @@ def read_table(
         column = raw[name]
         if len(column) != len(time):
             reason = f"has {len(column)} rows, the time column {len(time)}"
-            raise DataError(source, f"column {_describe(role, name)}", reason)
-        numbers, bad_row = _parse_numbers(column, table.decimal)
+            raise DataError(source, f"column {describe_role(role, name)}", reason)
+        numbers, bad_row = parse_numbers(column, table.decimal)
         if bad_row is not None:
             raise DataError(
-                source, where(bad_row, role), f"{_quote(column[bad_row])} is not a number"
+                source, where(bad_row, role), f"{quote_cell(column[bad_row])} is not a number"
             )
         values[role] = numbers
     return RawTable(
@@ -272,7 +258,7 @@ def _check_regular_file(source: str) -> None:
         raise DataError(
             source,
             "",
-            f"{_format_size(status.st_size)} is more than the {_format_cap(MAX_DATA_BYTES)} a "
+            f"{format_size(status.st_size)} is more than the {format_cap(MAX_DATA_BYTES)} a "
             f"data file may have "
             "(delay_env.data_files.MAX_DATA_BYTES)",
         )
@@ -382,11 +368,12 @@ class _CsvTable(_Table):
         header_line, header = numbered[0]
         self.sep = _sniff_delimiter(header, [line for _, line in numbered[1:21]])
         names = [name.strip().lstrip("\ufeff") for name in _split(header, self.sep)]
-        if all(_is_number(name) for name in names):
+        if all(is_number(name) for name in names):
             raise DataError(
                 source,
                 f"line {header_line}",
-                f"no header row ({_quote(header)} holds numbers; the first line names the columns)",
+                f"no header row ({quote_cell(header)} holds numbers; "
+                "the first line names the columns)",
             )
         self.names = names
         self.available = tuple(dict.fromkeys(names))
@@ -659,192 +646,3 @@ def _floats(values: Any, width: int) -> np.ndarray:
     except (TypeError, ValueError):
         return np.full(width, np.nan)
     return numbers if numbers.shape == (width,) else np.full(width, np.nan)
-
-
-# --- cells to numbers --------------------------------------------------------------------------
-
-
-def _parse_time(
-    source: str, raw: Any, where: Callable[[int], str], decimal: str = "."
-) -> tuple[np.ndarray, str, float]:
-    """Seconds from the first row (K,), the first stamp as written, and its value in seconds."""
-    series = pd.Series(raw).reset_index(drop=True)
-    if len(series) == 0:
-        raise DataError(source, "", "no data rows")
-    if pd.api.types.is_datetime64_any_dtype(series):
-        texts = _Spelling(series, str)
-        _refuse_missing_time(source, series.isna().to_numpy(), where)
-        stamps = series
-    elif pd.api.types.is_numeric_dtype(series) and not pd.api.types.is_bool_dtype(series):
-        numbers = series.to_numpy(np.float64, na_value=np.nan)
-        _refuse_missing_time(source, np.isnan(numbers), where)
-        texts = _Spelling(numbers, lambda number: repr(float(number)))
-        return _seconds_from_numbers(source, numbers, texts, where)
-    else:
-        texts = _texts(series)
-        _refuse_missing_time(source, _is_missing_text(texts), where)
-        spelled = texts.str.replace(",", ".", regex=False) if decimal == "," else texts
-        numbers = pd.to_numeric(spelled, errors="coerce").to_numpy(np.float64, na_value=np.nan)
-        if not np.isnan(numbers[0]):
-            bad = np.flatnonzero(np.isnan(numbers))
-            if bad.size:
-                row = int(bad[0])
-                reason = f"{_quote(texts[row])} is not a number of seconds (the first time is)"
-                raise DataError(source, where(row), reason)
-            return _seconds_from_numbers(source, numbers, texts, where)
-        stamps = _parse_datetimes(texts)
-        bad = np.flatnonzero(stamps.isna().to_numpy())
-        if bad.size:
-            row = int(bad[0])
-            kind = (
-                "a time (seconds or a date-time)" if row == 0 else "a date-time (the first time is)"
-            )
-            raise DataError(source, where(row), f"{_quote(texts[row])} is not {kind}")
-    nanoseconds = _nanoseconds(stamps)
-    _refuse_unordered(source, nanoseconds, texts, where)
-    return (
-        (nanoseconds - nanoseconds[0]).astype(np.float64) / 1e9,
-        str(texts[0]),
-        float(nanoseconds[0]) / 1e9,
-    )
-
-
-def _seconds_from_numbers(
-    source: str, numbers: np.ndarray, texts: Any, where: Callable[[int], str]
-) -> tuple[np.ndarray, str, float]:
-    infinite = np.flatnonzero(~np.isfinite(numbers))
-    if infinite.size:
-        row = int(infinite[0])
-        raise DataError(source, where(row), f"{_quote(texts[row])} is not a finite time")
-    _refuse_unordered(source, numbers, texts, where)
-    return numbers - numbers[0], str(texts[0]), float(numbers[0])
-
-
-def _refuse_missing_time(source: str, missing: np.ndarray, where: Callable[[int], str]) -> None:
-    rows = np.flatnonzero(missing)
-    if rows.size:
-        raise DataError(source, where(int(rows[0])), "the time is missing (every row needs one)")
-
-
-def _refuse_unordered(
-    source: str, stamps: np.ndarray, texts: Any, where: Callable[[int], str]
-) -> None:
-    steps = np.diff(stamps)
-    bad = np.flatnonzero(steps <= 0)
-    if bad.size:
-        row = int(bad[0]) + 1
-        if steps[row - 1] == 0:
-            raise DataError(source, where(row), f"time repeats ({texts[row]})")
-        raise DataError(
-            source, where(row), f"time goes backwards ({texts[row]} after {texts[row - 1]})"
-        )
-
-
-class _Spelling:
-    """Row -> a cell as text, made only for the rows a message quotes."""
-
-    def __init__(self, values: Any, spell: Callable[[Any], str]) -> None:
-        self.values, self.spell = values, spell
-
-    def __getitem__(self, row: int) -> str:
-        return self.spell(self.values[row])
-
-
-def _parse_datetimes(texts: pd.Series) -> pd.Series:
-    """Date-time texts as UTC stamps (NaT where unparseable); one format first, then each on its
-    own."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        stamps = pd.to_datetime(texts, errors="coerce", utc=True)
-        if stamps.isna().any():
-            stamps = pd.to_datetime(texts, errors="coerce", utc=True, format="mixed")
-    return stamps
-
-
-def _nanoseconds(stamps: pd.Series) -> np.ndarray:
-    """int64 nanoseconds since 1970 (UTC; naive stamps are taken as UTC), shape (K,)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        utc = pd.to_datetime(stamps, utc=True).dt.tz_localize(None).dt.as_unit("ns")
-    return utc.to_numpy().view(np.int64)
-
-
-def _parse_numbers(raw: Any, decimal: str = ".") -> tuple[np.ndarray, int | None]:
-    """float64 (K,) with NaN for missing and infinite cells, and the first row that is not a
-    number."""
-    series = pd.Series(raw).reset_index(drop=True)
-    if pd.api.types.is_bool_dtype(series) or (
-        pd.api.types.is_numeric_dtype(series) and not pd.api.types.is_complex_dtype(series)
-    ):
-        numbers = series.to_numpy(np.float64, na_value=np.nan)
-    elif pd.api.types.is_object_dtype(series) or pd.api.types.is_string_dtype(series):
-        texts = _texts(series)
-        missing = _is_missing_text(texts)
-        if decimal == ",":
-            texts = texts.str.replace(",", ".", regex=False)
-        numbers = pd.to_numeric(texts.where(~missing, "nan"), errors="coerce").to_numpy(
-            np.float64, na_value=np.nan
-        )
-        bad = np.flatnonzero(np.isnan(numbers) & ~missing)
-        if bad.size:
-            return numbers, int(bad[0])
-    else:
-        present = np.flatnonzero(~series.isna().to_numpy())
-        return np.full(len(series), np.nan), int(present[0]) if present.size else 0
-    numbers = numbers.copy()
-    numbers[~np.isfinite(numbers)] = np.nan
-    return numbers, None
-
-
-def _texts(series: pd.Series) -> pd.Series:
-    """Each cell as stripped text, ``""`` for a null one (object dtype)."""
-    return series.astype(object).where(series.notna(), "").astype(str).str.strip().astype(object)
-
-
-def _is_missing_text(texts: pd.Series) -> np.ndarray:
-    lowered = texts.str.lower()
-    return ((texts == "") | lowered.isin(MISSING_MARKERS)).to_numpy(bool)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-# --- messages ----------------------------------------------------------------------------------
-
-
-def _one_line(text: Any) -> str:
-    return re.sub(r"[\r\n]+", " ", str(text))
-
-
-def _quote(cell: Any, limit: int = 40) -> str:
-    text = _one_line(cell).strip()
-    return repr(text if len(text) <= limit else text[: limit - 3] + "...")
-
-
-def _describe(role: str, name: str) -> str:
-    return role if role == name else f"{name} ({role})"
-
-
-def _listing(names: Sequence[str], limit: int = 30) -> str:
-    shown = ", ".join(names[:limit])
-    more = f", ... ({len(names)} in all)" if len(names) > limit else ""
-    return f"columns in the file: {shown}{more}" if names else "the file has no columns"
-
-
-def _format_size(size: int) -> str:
-    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if size >= scale:
-            return f"{size / scale:.1f} {unit}"
-    return f"{size} bytes"
-
-
-def _format_cap(size: int) -> str:
-    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
-        if size >= scale and size % scale == 0:
-            return f"{size // scale} {unit}"
-    return f"{size} bytes"

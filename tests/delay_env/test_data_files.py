@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from delay_env import data_files
+from delay_env import data_files, data_messages
 from delay_env.data_files import DataError, RawTable, read_table
 from delay_env.recording import load_recording
 
@@ -472,8 +472,8 @@ def test_a_file_over_the_size_cap_is_refused_before_reading(tmp_path, monkeypatc
 
 
 def test_size_wording_for_a_gigabyte_file():
-    assert data_files._format_size(3_100_000_000) == "3.1 GB"
-    assert data_files._format_cap(data_files.MAX_DATA_BYTES) == "1 GiB"
+    assert data_messages.format_size(3_100_000_000) == "3.1 GB"
+    assert data_messages.format_cap(data_files.MAX_DATA_BYTES) == "1 GiB"
 
 
 def test_an_unreadable_file(tmp_path, monkeypatch):
