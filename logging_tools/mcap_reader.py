@@ -228,6 +228,7 @@ class _Scan:
             )
 
     def _take(self, record: McapRecord | None) -> None:
+        """Keep what the reader needs of a parsed record (None: a record it skips)."""
         if isinstance(record, Message):
             channel = self.channels.get(record.channel_id)
             if channel is not None:
