@@ -433,7 +433,7 @@ def test_check_runs_on_any_valid_scenario(data):
 def test_term_evaluation_agrees_with_the_core(name):
     # f_j, g_j (33), (35) are evaluated here from Trajectory.at and the input; the core's
     # d f / d h_j = -g_j (Trajectory.rhs) and f = sum of the terms must agree with them
-    from delay_env.identifiability import _terms_along, _unknown_delays
+    from delay_env.identifiability.terms import _terms_along, _unknown_delays
 
     tr = simulate(load_scenario(name), seed=1)
     steps = np.arange(0, tr.t.size, 37)
