@@ -14,39 +14,51 @@ samples instead of a simulation); each has a ``vector_entry_point``, so
 
 from __future__ import annotations
 
-from .data_files import DataError
-from .env import DelayIdEnv
-from .plant import Plant, Trajectory, simulate
-from .recorded_env import RecordedEnv, RecordedVectorEnv
-from .recording import Recording, load_recording
-from .registration import ENV_IDS, RECORDED_ENV_ID, register_envs
-from .scenario import ScenarioError, list_builtin_scenarios, load_scenario, scenario_to_dict
-from .scenario_types import Scenario
-from .signals import InputSignal
-from .vector_env import DelayIdVectorEnv
+import importlib
+import importlib.util
 
-__all__ = [
-    "DataError",
-    "DelayIdEnv",
-    "DelayIdVectorEnv",
-    "InputSignal",
-    "RecordedEnv",
-    "RecordedVectorEnv",
-    "Recording",
-    "load_recording",
-    "Plant",
-    "Scenario",
-    "ScenarioError",
-    "Trajectory",
-    "list_builtin_scenarios",
-    "load_scenario",
-    "register_envs",
-    "scenario_to_dict",
-    "simulate",
-    "ENV_IDS",
-    "RECORDED_ENV_ID",
-]
+from .registration import ENV_IDS, RECORDED_ENV_ID, register_envs
+
+#: public name -> the module that defines it (imported on first use: PEP 562)
+_LAZY = {
+    "DataError": ".data_files",
+    "DelayIdEnv": ".env",
+    "DelayIdVectorEnv": ".vector_env",
+    "InputSignal": ".signals",
+    "RecordedEnv": ".recorded_env",
+    "RecordedVectorEnv": ".recorded_env",
+    "Recording": ".recording",
+    "load_recording": ".recording",
+    "Plant": ".plant",
+    "Scenario": ".scenario_types",
+    "ScenarioError": ".scenario",
+    "Trajectory": ".plant",
+    "list_builtin_scenarios": ".scenario",
+    "load_scenario": ".scenario",
+    "scenario_to_dict": ".scenario",
+    "simulate": ".plant",
+}
+
+__all__ = [*_LAZY, "register_envs", "ENV_IDS", "RECORDED_ENV_ID"]
 
 __version__ = "0.1.0"
 
+# the ids resolve without importing the environments: their entry points are "module:name"
 register_envs()
+
+
+def __getattr__(name: str):
+    """The public names (and the submodules), imported when first used: PEP 562."""
+    module = _LAZY.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(module, __name__), name)
+    elif importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        value = importlib.import_module(f".{name}", __name__)  # as eager imports left it
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -10,10 +10,6 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .env import DelayIdEnv, resolve_scenario
-from .recorded_env import RecordedEnv, RecordedVectorEnv
-from .vector_env import DelayIdVectorEnv
-
 __all__ = ["ENV_IDS", "RECORDED_ENV_ID", "make_env", "make_vector_env", "register_envs"]
 
 #: the simulated environments' ids and their built-in scenario (None: ``scenario=`` required)
@@ -29,6 +25,9 @@ RECORDED_ENV_ID = "delay_env/Recorded-v0"
 
 def make_env(scenario=None, data=None, **kwargs) -> gym.Env:
     """`RecordedEnv` for data (``data=`` or a model with ``[data]``), else `DelayIdEnv`."""
+    from .env import DelayIdEnv, resolve_scenario
+    from .recorded_env import RecordedEnv
+
     sc = resolve_scenario(scenario)
     if data is not None or sc.data is not None:
         return RecordedEnv(sc, data, **kwargs)
@@ -37,6 +36,10 @@ def make_env(scenario=None, data=None, **kwargs) -> gym.Env:
 
 def make_vector_env(num_envs: int = 1, scenario=None, data=None, **kwargs):
     """`RecordedVectorEnv` for data, else `DelayIdVectorEnv` (as `make_env`)."""
+    from .env import resolve_scenario
+    from .recorded_env import RecordedVectorEnv
+    from .vector_env import DelayIdVectorEnv
+
     sc = resolve_scenario(scenario)
     if data is not None or sc.data is not None:
         return RecordedVectorEnv(num_envs, sc, data, **kwargs)

@@ -40,6 +40,10 @@ __all__ = [
 
 _REGISTRY: dict[str, type[Estimator]] = {}
 
+#: the modules whose ``@register`` classes are the built-in estimators, imported (by name) the
+#: first time the registry is read, so that ``import estimators`` stays cheap
+BUILTIN_MODULES = ("estimators.sliding_mode", "estimators.baselines")
+
 
 class NotApplicable(ValueError):
     """The estimator cannot handle this model (said at reset, with the reason)."""
@@ -57,12 +61,22 @@ def register(cls: type[Estimator]) -> type[Estimator]:
     return cls
 
 
+def _load_builtins() -> None:
+    """Register the built-in estimators (their modules import numba: only when asked)."""
+    import importlib
+
+    for module in BUILTIN_MODULES:
+        importlib.import_module(module)
+
+
 def available() -> list[str]:
     """Names of the registered estimators, sorted."""
+    _load_builtins()
     return sorted(_REGISTRY)
 
 
 def estimator_class(name: str) -> type[Estimator]:
+    _load_builtins()
     try:
         return _REGISTRY[name]
     except KeyError:

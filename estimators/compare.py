@@ -31,29 +31,27 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
-import json
 import math
 import os
-import re
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import baselines as _baselines  # noqa: F401  (registers the baselines)
 from .base import Estimator, NotApplicable, estimator_class
+from .report import canonical_json, slug, write_outputs
 
 __all__ = [
     "compare",
     "Cell",
+    "build_cells",
+    "classify_key",
     "run_cell",
-    "add_compare_parser",
-    "UsageError",
     "COLUMNS",
-    "summary_table",
+    "TIMING_COLUMNS",
 ]
 
 #: first components of a key that make it a scenario override
@@ -109,10 +107,6 @@ TIMING_COLUMNS = ("steps_per_second", "wall_seconds")
 PLOT_POINTS = 400
 
 
-class UsageError(ValueError):
-    """A bad argument of ``delay-id compare`` / ``delay-id figures``: one line, exit code 2."""
-
-
 # =========================================================================================
 # Cells
 # =========================================================================================
@@ -147,32 +141,17 @@ class Cell:
     log_dir: str | None = None
 
 
-def _json(value: Mapping[str, Any]) -> str:
-    def default(v):
-        if isinstance(v, np.ndarray):
-            return v.tolist()
-        if isinstance(v, (np.integer, np.floating)):
-            return v.item()
-        return str(v)
-
-    return json.dumps(dict(value), sort_keys=True, default=default)
-
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text).strip("_")[:60]
-
-
 def _cell_dir(
     base: str, cell_scenario: str, estimator: str, params: Mapping, overrides: Mapping
 ) -> str:
     label = estimator
     extra = {**dict(params), **dict(overrides)}
     if extra:
-        text = _json(extra)
+        text = canonical_json(extra)
         digest = hashlib.sha1(text.encode()).hexdigest()[:8]
         pairs = "_".join(f"{k}={v}" for k, v in sorted(extra.items()))
-        label = f"{estimator}__{_slug(pairs)}__{digest}"
-    return str(Path(base) / _slug(cell_scenario) / label)
+        label = f"{estimator}__{slug(pairs)}__{digest}"
+    return str(Path(base) / slug(cell_scenario) / label)
 
 
 def _quantiles(values: np.ndarray) -> np.ndarray:
@@ -218,8 +197,8 @@ def _run_cell(cell: Cell) -> dict[str, Any]:
     base = {
         "scenario": sc.name,
         "estimator": cell.estimator,
-        "params": _json(cell.params),
-        "overrides": _json(cell.overrides),
+        "params": canonical_json(cell.params),
+        "overrides": canonical_json(cell.overrides),
         "dt": sc.dt,
         "duration": sc.duration,
         "unknowns": ",".join(names),
@@ -388,7 +367,7 @@ def _recorded_cell(cell: Cell, est: Estimator, base: dict, start: float) -> dict
 # =========================================================================================
 # Building the cells
 # =========================================================================================
-def _classify(key: str) -> tuple[str, str]:
+def classify_key(key: str) -> tuple[str, str]:
     """("scenario" | "estimator" | "method", key without its prefix)."""
     if key.startswith("scenario."):
         return "scenario", key[len("scenario.") :]
@@ -470,7 +449,7 @@ def _grid_points(grid: Mapping[str, Any] | None) -> list[dict[str, Any]]:
         if not v:
             raise ValueError(f"grid[{key!r}] has no values")
         values.append(v)
-    return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*values)]
 
 
 def build_cells(
@@ -500,7 +479,7 @@ def build_cells(
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     points = _grid_points(grid)
     for key in grid or {}:
-        kind, name = _classify(key)
+        kind, name = classify_key(key)
         if kind == "estimator" and not any(
             name in estimator_class(e)._param_names() for e, _ in specs
         ):
@@ -517,14 +496,18 @@ def build_cells(
     variants: dict[tuple[int, str], Any] = {}
     for s_idx, sc in enumerate(scs):
         for point in points:
-            over = {_classify(k)[1]: v for k, v in point.items() if _classify(k)[0] == "scenario"}
+            over = {
+                classify_key(k)[1]: v for k, v in point.items() if classify_key(k)[0] == "scenario"
+            }
             run_method = point.get("method", method)
-            vkey = (s_idx, _json(over))
+            vkey = (s_idx, canonical_json(over))
             if vkey not in variants:
                 try:
                     variants[vkey] = apply_overrides(sc, over)
                 except Exception as exc:
-                    raise ValueError(f"scenario {sc.name}: override {_json(over)}: {exc}") from None
+                    raise ValueError(
+                        f"scenario {sc.name}: override {canonical_json(over)}: {exc}"
+                    ) from None
             variant = variants[vkey]
             shown = dict(over)
             if "method" in point:
@@ -533,7 +516,7 @@ def build_cells(
                 valid = set(estimator_class(name)._param_names())
                 params = dict(base)
                 for k, v in point.items():
-                    kind, pname = _classify(k)
+                    kind, pname = classify_key(k)
                     if kind == "estimator" and pname in valid:
                         params[pname] = v
                 bad = [k for k in params if k not in valid]
@@ -542,7 +525,7 @@ def build_cells(
                         f"{name}: unknown parameter(s) {', '.join(bad)}; its "
                         f"parameters are: {', '.join(sorted(valid)) or '(none)'}"
                     )
-                key = (s_idx, _json(shown), name, _json(params))
+                key = (s_idx, canonical_json(shown), name, canonical_json(params))
                 if key in seen:
                     continue
                 seen.add(key)
@@ -735,415 +718,3 @@ def compare(
     if out is not None:
         write_outputs(table, results, cells, out)
     return table
-
-
-# =========================================================================================
-# Outputs
-# =========================================================================================
-def _label(estimator: str, params: str, overrides: str) -> str:
-    extra = {**json.loads(params), **json.loads(overrides)}
-    if not extra:
-        return estimator
-    return estimator + " " + ", ".join(f"{k}={v}" for k, v in sorted(extra.items()))
-
-
-def _fmt(value: float, digits: int = 3) -> str:
-    if value is None or not np.isfinite(value):
-        return "-"
-    if value == 0.0:
-        return "0"
-    if abs(value) >= 1e4 or abs(value) < 1e-3:
-        return f"{value:.{digits - 1}e}"
-    return f"{value:.{digits}g}"
-
-
-def _median_iqr(values: np.ndarray) -> str:
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return "-"
-    q1, q2, q3 = np.quantile(v, [0.25, 0.5, 0.75])
-    return f"{_fmt(q2)} [{_fmt(q1)}, {_fmt(q3)}]"
-
-
-def summary_table(table) -> list[dict[str, Any]]:
-    """One record per (scenario, estimator, params, overrides): medians, quartiles, counts."""
-    records = []
-    keys = ["scenario", "overrides", "estimator", "params"]
-    for (scenario, overrides, estimator, params), group in table.groupby(keys, sort=False):
-        applicable = bool(group["applicable"].all())
-        status = (
-            group["status"].iloc[0]
-            if (group["status"] == group["status"].iloc[0]).all()
-            else ",".join(sorted(set(group["status"])))
-        )
-        rec = {
-            "scenario": scenario,
-            "estimator": estimator,
-            "params": params,
-            "overrides": overrides,
-            "label": _label(estimator, params, overrides),
-            "applicable": applicable,
-            "status": status,
-            "reason": group["reason"].iloc[0] if not applicable or status == "error" else "",
-            "seeds": int(len(group)),
-            "converged": int(np.isfinite(group["t_converged"]).sum()),
-        }
-        for col in ("t_converged", "final_error", "iae", "chattering", "steps_per_second"):
-            v = group[col].to_numpy(dtype=float)
-            v = v[np.isfinite(v)]
-            rec[f"{col}_median"] = float(np.median(v)) if v.size else None
-            rec[f"{col}_q1"] = float(np.quantile(v, 0.25)) if v.size else None
-            rec[f"{col}_q3"] = float(np.quantile(v, 0.75)) if v.size else None
-        records.append(rec)
-    return records
-
-
-def summary_markdown(table) -> str:
-    """The Markdown summary: per scenario variant, a table of the estimators."""
-    lines = [
-        "# Comparison summary",
-        "",
-        "Median [inter-quartile range] over seeds. t_converged: first time after which "
-        "every unknown stays within max(1 % of its truth, 0.1 % of its range) (converged "
-        "seeds / seeds). final error and IAE are normalised by each unknown's range; "
-        "chattering is the std of the estimate over the last 20 % over its range.",
-        "",
-    ]
-    keys = ["scenario", "overrides"]
-    for (scenario, overrides), group in table.groupby(keys, sort=False):
-        title = scenario if overrides == "{}" else f"{scenario} {overrides}"
-        unknowns = group["unknowns"].iloc[0]
-        lines += [
-            f"## {title}",
-            "",
-            f"unknowns: {unknowns}; seeds: {group['seed'].nunique()}",
-            "",
-            "| estimator | converged | t_converged (s) | final error | IAE (s) | "
-            "chattering | steps/s |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for (estimator, params), sub in group.groupby(["estimator", "params"], sort=False):
-            label = _label(estimator, params, "{}")
-            if not sub["applicable"].all():
-                reason = " ".join(str(sub["reason"].iloc[0]).split()).replace("|", "/")
-                lines.append(f"| {label} | not applicable: {reason} | | | | | |")
-                continue
-            if (sub["status"] == "error").all():
-                reason = " ".join(str(sub["reason"].iloc[0]).split()).replace("|", "/")
-                lines.append(f"| {label} | error: {reason} | | | | | |")
-                continue
-            conv = int(np.isfinite(sub["t_converged"]).sum())
-            rates = sub["steps_per_second"].to_numpy(dtype=float)
-            sps = (
-                float(np.median(rates[np.isfinite(rates)]))
-                if np.isfinite(rates).any()
-                else math.nan
-            )
-            lines.append(
-                f"| {label} | {conv}/{len(sub)} | {_median_iqr(sub['t_converged'])} | "
-                f"{_median_iqr(sub['final_error'])} | {_median_iqr(sub['iae'])} | "
-                f"{_median_iqr(sub['chattering'])} | {_fmt(sps)} |"
-            )
-        lines.append("")
-    return "\n".join(lines)
-
-
-def _plot_scenario(
-    name: str, entries: list[tuple[str, dict]], path_est: Path, path_err: Path
-) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    unknowns = entries[0][1]["unknowns"]
-    U = len(unknowns)
-    for kind, path in (("estimate", path_est), ("error", path_err)):
-        fig, axes = plt.subplots(U, 1, figsize=(8, 2.6 * U + 0.6), sharex=True, squeeze=False)
-        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-        for e, (label, s) in enumerate(entries):
-            color = colors[e % len(colors)]
-            for c in range(U):
-                ax = axes[c, 0]
-                q = s[kind][:, :, c]
-                if kind == "error":
-                    q = np.maximum(q, 1e-12)
-                ax.plot(s["t"], q[1], color=color, lw=1.2, label=label if c == 0 else None)
-                ax.fill_between(s["t"], q[0], q[2], color=color, alpha=0.2, lw=0)
-        for c in range(U):
-            ax = axes[c, 0]
-            if kind == "estimate":
-                s0 = entries[0][1]
-                ax.plot(s0["t"], s0["truth"][:, c], "k--", lw=1, label="truth" if c == 0 else None)
-                ax.set_ylabel(unknowns[c])
-            else:
-                upper = np.concatenate([s["error"][2, :, c] for _, s in entries])
-                upper = upper[np.isfinite(upper)]  # none without a truth (recorded data)
-                top = max(float(upper.max()) if upper.size else 1e-11, 1e-11)
-                ax.set_ylim(0.5e-12, 2.0 * top if np.isfinite(top) else 1.0)
-                ax.set_yscale("log")
-                ax.set_ylabel(f"|{unknowns[c]} error| / range")
-            ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("t (s)")
-        what = (
-            "Estimates (median, 10-90 % band over seeds)"
-            if kind == "estimate"
-            else "Normalised estimation error (median, 10-90 % band over seeds)"
-        )
-        axes[0, 0].set_title(f"{name}: {what}", fontsize=10)
-        axes[0, 0].legend(fontsize=7, loc="best")
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-
-
-def write_outputs(table, results: list[dict], cells: list[Cell], out) -> list[Path]:
-    """Write results.csv, results.parquet, summary.md and the plots into `out`; a file that
-    cannot be written (a full disk, ...) is skipped, its one-line reason added to
-    ``table.attrs["write_errors"]``. Returns the files written."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    errors = table.attrs.setdefault("write_errors", [])
-    written: list[Path] = []
-
-    def write(path: Path, save) -> None:
-        try:
-            save(path)
-            written.append(path)
-        except OSError as exc:
-            errors.append(f"cannot write {path}: {exc.strerror or exc}")
-
-    write(out / "results.csv", lambda p: table.to_csv(p, index=False))
-    write(out / "results.parquet", lambda p: table.to_parquet(p, index=False))
-    write(out / "summary.md", lambda p: p.write_text(summary_markdown(table), encoding="utf-8"))
-    files = written
-    by_scenario: dict[str, list[tuple[str, dict]]] = {}
-    for cell, res in zip(cells, results):
-        if res["series"] is None:
-            continue
-        label = _label(cell.estimator, _json(cell.params), _json(cell.overrides))
-        by_scenario.setdefault(cell.scenario.name, []).append((label, res["series"]))
-    plots = out / "plots"
-    for name, entries in by_scenario.items():
-        # variants with other unknowns (an override of [unknown]) go to their own figure
-        first = entries[0][1]["unknowns"]
-        same = [e for e in entries if e[1]["unknowns"] == first]
-        plots.mkdir(exist_ok=True)
-        pe, pr = plots / f"{_slug(name)}_estimates.png", plots / f"{_slug(name)}_errors.png"
-        try:
-            _plot_scenario(name, same, pe, pr)
-            files += [pe, pr]
-        except OSError as exc:
-            errors.append(f"cannot write the plots of {name} in {plots}: {exc.strerror or exc}")
-    return files
-
-
-# =========================================================================================
-# Command line: delay-id compare
-# =========================================================================================
-def _parse_value(text: str):
-    from .cli import parse_value
-
-    return parse_value(text)
-
-
-def _assignments(items: Sequence[str] | None, flag: str) -> list[tuple[str, str]]:
-    out = []
-    for item in items or []:
-        if "=" not in item:
-            raise UsageError(f"{flag} {item!r}: expected key=value")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if not key:
-            raise UsageError(f"{flag} {item!r}: empty key")
-        out.append((key, value))
-    return out
-
-
-def parse_compare_args(args) -> dict[str, Any]:
-    """The keyword arguments of `compare` from parsed ``delay-id compare`` arguments; raises
-    `UsageError` (what and where) for a bad one."""
-    import estimators as registry
-    from delay_env import ScenarioError
-    from delay_env.env import resolve_scenario
-
-    names = []
-    for name in args.estimator or []:
-        if name not in registry.available():
-            raise UsageError(
-                f"--estimator {name}: unknown estimator; available: "
-                f"{', '.join(registry.available())}"
-            )
-        if name not in names:
-            names.append(name)
-    if not names:
-        raise UsageError("--estimator: give at least one estimator")
-    if args.seeds < 1:
-        raise UsageError(f"--seeds {args.seeds}: must be >= 1")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: must be >= 1")
-    scenarios = []
-    for s in args.scenario:
-        try:
-            scenarios.append(resolve_scenario(s))
-        except ScenarioError as exc:
-            raise UsageError(f"SCENARIO {s}: {exc}") from None
-    params: dict[str, dict[str, Any]] = {n: {} for n in names}
-    grid: dict[str, list[Any]] = {}
-    for key, text in _assignments(args.set, "--set"):
-        value = _parse_value(text)
-        head, _, rest = key.partition(".")
-        if head in params and rest:
-            if rest not in estimator_class(head)._param_names():
-                known = ", ".join(estimator_class(head)._param_names())
-                raise UsageError(
-                    f"--set {key}={text}: {head} has no parameter {rest!r}; its "
-                    f"parameters are: {known}"
-                )
-            params[head][rest] = value
-            continue
-        kind, name = _classify(key)
-        if kind == "estimator":
-            takers = [n for n in names if name in estimator_class(n)._param_names()]
-            if not takers:
-                raise UsageError(
-                    f"--set {key}={text}: not a parameter of {', '.join(names)} nor a scenario key"
-                )
-            for n in takers:
-                params[n][name] = value
-        else:
-            grid[key] = [value]
-    for key, text in _assignments(args.grid, "--grid"):
-        parts = [p for p in text.split(",")]
-        if not text.strip() or any(not p.strip() for p in parts):
-            raise UsageError(f"--grid {key}={text}: expected comma-separated values v1,v2,...")
-        grid[key] = [_parse_value(p.strip()) for p in parts]
-    try:
-        cells = build_cells(scenarios, [(n, params[n]) for n in names], args.seeds, grid=grid)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    del cells
-    return {
-        "scenarios": scenarios,
-        "estimators": [(n, params[n]) for n in names],
-        "seeds": args.seeds,
-        "grid": grid or None,
-        "workers": args.workers,
-        "ray": args.ray,
-        "log_dir": args.log_dir,
-        "out": args.out,
-    }
-
-
-def cmd_compare(args) -> int:
-    """``delay-id compare``: exit 0, 1 when a cell failed, 2 for a bad argument."""
-    from delay_env import ScenarioError
-
-    try:
-        kwargs = parse_compare_args(args)
-        out = Path(kwargs["out"])
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--out {out}: {exc.strerror or exc}") from None
-        table = compare(**kwargs, progress=not args.json)
-    except (UsageError, ScenarioError) as exc:
-        print(f"delay-id compare: {exc}", file=sys.stderr)
-        return 2
-    errors = table[table["status"] == "error"]
-    write_errors = list(table.attrs.get("write_errors", []))
-    files = [
-        str(out / f)
-        for f in ("results.csv", "results.parquet", "summary.md")
-        if not any(f"{out / f}:" in e for e in write_errors)
-    ]
-    files += sorted(str(p) for p in (out / "plots").glob("*.png"))
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "out": str(out),
-                    "rows": int(len(table)),
-                    "files": files,
-                    "summary": summary_table(table),
-                },
-                default=float,
-            )
-        )
-    else:
-        print(summary_markdown(table))
-        for f in files:
-            print(f"wrote {f}")
-    sys.stdout.flush()
-    # after the results: what failed, one line each (the finished cells are all in the table)
-    for (scenario, estimator), sub in errors.groupby(["scenario", "estimator"], sort=False):
-        print(
-            f"delay-id compare: {scenario} / {estimator}: {sub['reason'].iloc[0]}", file=sys.stderr
-        )
-    logs = table[table["log_errors"].astype(str) != ""] if "log_errors" in table else table[:0]
-    for (scenario, estimator), sub in logs.groupby(["scenario", "estimator"], sort=False):
-        print(
-            f"delay-id compare: {scenario} / {estimator}: {sub['log_errors'].iloc[0]}",
-            file=sys.stderr,
-        )
-    for message in write_errors:
-        print(f"delay-id compare: {message}", file=sys.stderr)
-    return 1 if len(errors) or len(logs) or write_errors else 0
-
-
-def add_compare_parser(subparsers) -> Any:
-    """Add ``delay-id compare`` to an argparse subparsers object; sets ``func``."""
-    p = subparsers.add_parser(
-        "compare",
-        help="estimators x scenarios x seeds (x grids): a results table, a summary and plots",
-        description="Run every estimator on every scenario for every seed (one vector env per "
-        "cell), locally or on Ray; write results.csv, results.parquet, summary.md and plots.",
-    )
-    p.add_argument("scenario", nargs="+", help="built-in names or paths to .toml files")
-    p.add_argument(
-        "--estimator",
-        action="extend",
-        nargs="+",
-        required=True,
-        metavar="NAME",
-        help="one or more registered estimators (delay-id list)",
-    )
-    p.add_argument("--seeds", type=int, default=10, metavar="N", help="seeds 0..N-1 (10)")
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="an estimator parameter (NAME.key=value for one estimator) or a scenario "
-        "override such as measurement.noise_std=0.01 (repeatable)",
-    )
-    p.add_argument(
-        "--grid",
-        action="append",
-        metavar="KEY=V1,V2,...",
-        help="run every value (repeatable: the product of all grids)",
-    )
-    p.add_argument("--out", required=True, metavar="DIR", help="where results and plots go")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        metavar="K",
-        help="cells at once: local processes (default 1), or Ray tasks in flight "
-        "(default: the cluster's CPUs)",
-    )
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="run the cells as Ray tasks (no address: a local cluster on this "
-        "machine's cores, or --workers of them, bound to 127.0.0.1)",
-    )
-    p.add_argument(
-        "--log-dir", default=None, metavar="DIR", help="write every episode's .rrd and .mcap there"
-    )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_compare)
-    return p

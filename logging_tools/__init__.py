@@ -24,17 +24,35 @@ Log a run of an env, then read it back (both files hold the same episode)::
 From a shell: ``delay-logs info FILE``, ``delay-logs view runs/*.rrd``, ``delay-logs recover FILE``.
 """
 
-from .episode import Episode, read_episode
-from .errors import LoggingError, NotALogFileError
-from .failures import LogFailure
-from .wrappers import EpisodeLogger, VectorEpisodeLogger
+import importlib
+import importlib.util
 
-__all__ = [
-    "Episode",
-    "EpisodeLogger",
-    "LogFailure",
-    "LoggingError",
-    "NotALogFileError",
-    "VectorEpisodeLogger",
-    "read_episode",
-]
+#: public name -> the module that defines it (imported on first use: PEP 562)
+_LAZY = {
+    "Episode": ".episode",
+    "EpisodeLogger": ".wrappers",
+    "LogFailure": ".failures",
+    "LoggingError": ".errors",
+    "NotALogFileError": ".errors",
+    "VectorEpisodeLogger": ".wrappers",
+    "read_episode": ".episode",
+}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name: str):
+    """The public names (and the submodules), imported when first used: PEP 562."""
+    module = _LAZY.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(module, __name__), name)
+    elif importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        value = importlib.import_module(f".{name}", __name__)  # as eager imports left it
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -31,13 +31,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from .conversion import convert, recover
-from .episode import detect_format, episode_from_columns, read_columns
 from .errors import LoggingError
-from .mcap_reader import check_mcap_summary
-from .rerun_adapter import verify_rrd, viewer_command
 
 EXIT_OK = 0
 EXIT_VERIFY_FAILED = 1
@@ -60,8 +54,9 @@ def _parser() -> argparse.ArgumentParser:
     verify = commands.add_parser(
         "verify",
         help="check that log files are finished and readable",
-        description="Check every file, one line each: FILE: ok (...) or FILE: FAILED: why (a missing file, or "
-        "one that is not an episode log of ours, too). Exit code 0 when every file is ok, 1 when any failed.",
+        description="Check every file, one line each: FILE: ok (...) or FILE: FAILED: why (a "
+        "missing file, or one that is not an episode log of ours, too). Exit code 0 when every "
+        "file is ok, 1 when any failed.",
     )
     verify.add_argument("files", type=Path, nargs="+")
     conversion = commands.add_parser("convert", help="convert .mcap <-> .rrd")
@@ -81,8 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     recovery = commands.add_parser(
         "recover",
         help="finish a file left by a killed process, or read around its damaged parts",
-        description="Write a finished copy of FILE beside it with every step that can be read: all that a killed "
-        "writer had flushed, and every chunk (MCAP) or message (.rrd) around a damaged one; say which steps were lost.",
+        description="Write a finished copy of FILE beside it with every step that can be read: "
+        "all that a killed writer had flushed, and every chunk (MCAP) or message (.rrd) around "
+        "a damaged one; say which steps were lost.",
     )
     recovery.add_argument("file", type=Path)
     recovery.add_argument(
@@ -97,6 +93,8 @@ _LONG_META_KEYS = ("scenario_source", "series", "initial_observation", "env_meta
 
 
 def _summary(path: Path) -> dict:
+    from .episode import episode_from_columns, read_columns
+
     file_format, columns = read_columns(path)
     episode = episode_from_columns(columns, path)
     meta = episode.meta
@@ -125,7 +123,8 @@ def _info(arguments: argparse.Namespace) -> int:
     print(f"steps: {summary['steps']}")
     if summary["steps"]:
         print(
-            f"time: {summary['start_time']:g} .. {summary['end_time']:g} s (duration {summary['duration']:g} s)"
+            f"time: {summary['start_time']:g} .. {summary['end_time']:g} s "
+            f"(duration {summary['duration']:g} s)"
         )
     print("series:")
     for name, shape in summary["series"].items():
@@ -152,6 +151,12 @@ def _info(arguments: argparse.Namespace) -> int:
 
 def _verify_one(path: Path) -> tuple[str | None, str]:
     """``(None, summary)`` when ``path`` passes, else ``(reason, "")``."""
+    import numpy as np
+
+    from .episode import read_columns
+    from .mcap_reader import check_mcap_summary
+    from .rerun_adapter import verify_rrd
+
     try:
         file_format, columns = read_columns(path)
     except LoggingError as error:
@@ -213,6 +218,8 @@ def _verify(arguments: argparse.Namespace) -> int:
 
 
 def _convert(arguments: argparse.Namespace) -> int:
+    from .conversion import convert
+
     destination, steps = convert(arguments.file, arguments.output)
     print(f"wrote {destination} ({steps} steps)")
     return EXIT_OK
@@ -226,6 +233,9 @@ def has_display() -> bool:
 
 
 def _view(arguments: argparse.Namespace) -> int:
+    from .episode import detect_format
+    from .rerun_adapter import viewer_command
+
     for path in arguments.files:
         detect_format(path)  # missing or not a log file: exit 2 before spawning anything
     web = arguments.web or not has_display()
@@ -241,6 +251,8 @@ def _view(arguments: argparse.Namespace) -> int:
 
 
 def _recover(arguments: argparse.Namespace) -> int:
+    from .conversion import recover
+
     print(recover(arguments.file, arguments.output).message)
     return EXIT_OK
 

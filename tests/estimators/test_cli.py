@@ -152,7 +152,8 @@ def test_run_warns_before_a_non_identifiable_scenario(tmp_path, capsys):
     flat.write_text(
         'name = "flat"\ndt = 0.01\nduration = 2.0\n[params]\na = -1.0\nh = 0.5\n'
         '[[terms]]\ndelay = 0.0\nA = [["a"]]\n[[terms]]\ndelay = "h"\nA = [[0.5]]\n'
-        "[initial]\npast = [0.0]\nx0 = [0.0]\n[unknown]\nh = { guess = 0.4, min = 0.0, max = 1.0 }\n"
+        "[initial]\npast = [0.0]\nx0 = [0.0]\n"
+        "[unknown]\nh = { guess = 0.4, min = 0.0, max = 1.0 }\n"
     )
     code, out, err = _run(capsys, "run", str(flat))
     assert code == 0

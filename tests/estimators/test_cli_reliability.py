@@ -10,8 +10,7 @@ import sys
 
 import pytest
 
-from estimators import cli
-from estimators.cli import main
+from estimators.cli import commands_run, main
 
 
 def _run(capsys, *argv):
@@ -76,7 +75,7 @@ def test_running_out_of_memory_is_one_line(capsys, monkeypatch, warm):
     def exhausted(args):
         raise MemoryError
 
-    monkeypatch.setattr(cli, "cmd_check", exhausted)
+    monkeypatch.setattr(commands_run, "cmd_check", exhausted)
     code, out, err = _run_exit(capsys, ["check", "example1"])
     assert code == 2 and len(err.strip().splitlines()) == 1 and "out of memory" in err
 

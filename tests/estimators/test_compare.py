@@ -13,15 +13,11 @@ import pandas as pd
 import pytest
 
 from delay_env import load_scenario
-from estimators.compare import (
-    COLUMNS,
-    TIMING_COLUMNS,
-    UsageError,
-    add_compare_parser,
-    build_cells,
-    compare,
-)
-from estimators.figures import FIGURES, add_figures_parser
+from estimators.cli import UsageError
+from estimators.cli.commands_compare import add_compare_parser
+from estimators.cli.commands_figures import add_figures_parser
+from estimators.compare import COLUMNS, TIMING_COLUMNS, build_cells, compare
+from estimators.figures import FIGURES
 
 INPUT_DELAY = {
     "name": "input_delay",

@@ -1,16 +1,8 @@
-"""The ``delay-id`` command line.
+"""``delay-id demo``, ``run``, ``fit``, ``list`` and ``check``: one episode, one data file, the
+built-in names, one identifiability analysis.
 
-    delay-id demo                     Example 1 with Algorithm A, logs in ./runs/, a summary
-    delay-id run SCENARIO [--estimator NAME] [--set key=value]... [--guess name=value]...
-                 [--seed N] [--log-dir DIR] [--method rk4|euler] [--json]
-    delay-id compare SCENARIO... --estimator NAME... --seeds N --out DIR
-    delay-id fit DATA --model MODEL [--estimator NAME] [--guess k=v]... [--set k=v]...
-                 [--columns t=TimeStamp,x0=...] [--seed N] [--log-dir DIR] [--json]
-    delay-id list                     built-in scenarios and estimators
-    delay-id check SCENARIO [--json]  is the scenario identifiable?
-    delay-id figures --out DIR        the paper's figures 2-7 and 9-12
-
-A bad argument or file: exit code 2 and one line that says what and where.
+Nothing heavy at import: the environments, the estimators and their kernels are imported by the
+command that runs them, so ``delay-id --help`` and ``delay-id list`` answer at once.
 """
 
 from __future__ import annotations
@@ -23,45 +15,22 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from .assignments import parse_assignments, parse_columns
+from .catalogue import builtin_estimators, estimator_names
+from .usage import UsageError, seed_value
 
-__all__ = ["main", "parse_value", "parse_assignments", "parse_columns"]
-
-
-class UsageError(ValueError):
-    """A bad argument: reported on one line with exit code 2."""
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (``delay-id run: --seed -1: ...``) and
-    exit code 2, like every other error of the command line."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: {' '.join(message.split())} (see {self.prog} --help)\n")
-
-
-def seed_value(text: str) -> int:
-    """An episode seed: an integer >= 0 (numpy's generators take no negative seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer seed (>= 0)") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} is negative; a seed is an integer >= 0")
-    return value
+__all__ = ["add_run_parsers", "check_estimator_params", "check_guesses", "run_one"]
 
 
 def check_estimator_params(name: str | None, params: dict[str, Any]) -> None:
     """Refuse ``--set`` values the estimator cannot take, naming the option (`UsageError`)."""
     if name is None:
         return
-    import estimators
+    from estimators.base import available, check_params, estimator_class
 
-    from .base import check_params, estimator_class
-
-    if name not in estimators.available():
+    if name not in available():
         raise UsageError(
-            f"--estimator {name}: unknown estimator; available: {', '.join(estimators.available())}"
+            f"--estimator {name}: unknown estimator; available: {', '.join(available())}"
         )
     try:
         check_params(estimator_class(name), params)
@@ -82,61 +51,13 @@ def check_guesses(guess: dict[str, Any]) -> None:
             raise UsageError(f"--guess {name}={value!r}: a guess is a finite number")
 
 
-def parse_value(text: str) -> Any:
-    """A command-line value as data (never evaluated as code): a number, true/false/none, a
-    comma-separated list of numbers, or else the string itself."""
-    low = text.strip().lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low in ("none", "null"):
-        return None
-    if "," in text:
-        return [parse_value(part) for part in text.split(",")]
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
-def parse_assignments(items: Sequence[str] | None, flag: str) -> dict[str, Any]:
-    """``["key=value", ...]`` to a dict; a malformed item is a `UsageError` naming it."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        if "=" not in item:
-            raise UsageError(f"{flag} {item!r}: expected key=value")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if not key:
-            raise UsageError(f"{flag} {item!r}: empty key")
-        out[key] = parse_value(value)
-    return out
-
-
-def parse_columns(text: str | None) -> dict[str, str]:
-    """``"t=TimeStamp,x0=temperature"`` to ``{"t": "TimeStamp", "x0": "temperature"}`` (the
-    file's names are kept as text); a malformed item is a `UsageError` naming it."""
-    out: dict[str, str] = {}
-    for item in (text or "").split(","):
-        if not item.strip():
-            continue
-        role, sep, name = item.partition("=")
-        if not sep or not role.strip() or not name.strip():
-            raise UsageError(f"--columns {item!r}: expected role=column (e.g. t=TimeStamp)")
-        out[role.strip()] = name.strip()
-    return out
-
-
 def _finite_or_none(x: float | None) -> float | None:
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
 
 
 def _warn_if_not_identifiable(scenario, seed: int) -> None:
-    try:
-        from delay_env.identifiability import check
-    except ImportError:
-        return
+    from delay_env.identifiability import check
+
     try:
         report = check(scenario, seed=seed)
     except Exception as exc:  # the warning is advice; never stop a run for it
@@ -158,9 +79,10 @@ def run_one(
     method: str = "rk4",
 ) -> dict[str, Any]:
     """Run one episode and return the ``run --json`` object."""
-    from delay_env.env import resolve_scenario
+    import numpy as np
 
-    from .runner import run_batch
+    from delay_env.env import resolve_scenario
+    from estimators.runner import run_batch
 
     sc = resolve_scenario(scenario)
     batch = run_batch(
@@ -191,7 +113,7 @@ def _print_summary(result: dict[str, Any]) -> None:
     print(f"scenario {result['scenario']}  estimator {result['estimator']}  seed {result['seed']}")
     print(f"{'unknown':>10} {'truth':>12} {'estimate':>14} {'|error|':>10}")
     for name, tr, est, err in zip(
-        result["unknowns"], result["truth"], result["estimate"], result["abs_error"]
+        result["unknowns"], result["truth"], result["estimate"], result["abs_error"], strict=True
     ):
         print(f"{name:>10} {tr:12.6g} {est:14.8g} {err:10.2e}")
     tc = result["t_converged"]
@@ -215,7 +137,7 @@ def _report_log_errors(command: str, errors: Sequence[str]) -> int:
 
 def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None) -> int:
     """Fit `model` to `data` and print the result (``fit``, and ``run`` of a model with data)."""
-    from .fit import fit
+    from estimators.fit import fit
 
     log_dir = args.log_dir if args.log_dir is not None else "runs"
     result = fit(
@@ -239,7 +161,6 @@ def _fit_and_report(data, model, args, *, estimator, params, guess, columns=None
     return _report_log_errors(args.command, result.log_errors)
 
 
-# -- subcommands -----------------------------------------------------------------------------
 def _estimator_options(args) -> tuple[dict, dict]:
     """``--set`` and ``--guess`` parsed, and checked against the estimator and its unknowns."""
     params = parse_assignments(args.set, "--set")
@@ -314,9 +235,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_list(args) -> int:
-    import estimators
-    from delay_env import list_builtin_scenarios, load_scenario
-    from estimators.base import estimator_class
+    from delay_env.scenario import list_builtin_scenarios, load_scenario
 
     print("Built-in scenarios:")
     for name in list_builtin_scenarios():
@@ -324,23 +243,19 @@ def cmd_list(args) -> int:
         first = " ".join(sc.description.split())[:90]
         print(f"  {name:<12} unknowns {', '.join(sc.unknown_names):<12} {first}")
     print("\nEstimators:")
-    for name in estimators.available():
-        doc = (estimator_class(name).__doc__ or "").strip().splitlines()
-        print(f"  {name:<20} {doc[0] if doc else ''}")
+    for name, summary in builtin_estimators().items():
+        print(f"  {name:<20} {summary}")
     return 0
 
 
 def cmd_check(args) -> int:
     from delay_env.env import resolve_scenario
+    from delay_env.identifiability import check
 
-    try:
-        from delay_env.identifiability import check
-    except ImportError as exc:  # pragma: no cover - the module ships with the package
-        raise UsageError(f"identifiability analysis unavailable: {exc}") from None
     sc = resolve_scenario(args.scenario)
     if sc.data is not None:
         # recorded data: the analysis of the data at the default fit's estimate
-        from .fit import fit
+        from estimators.fit import fit
 
         report = fit(None, sc, seed=args.seed).identifiability
         if report is None:
@@ -354,23 +269,23 @@ def cmd_check(args) -> int:
     return 0
 
 
+def _add_estimator_options(p: argparse.ArgumentParser, set_help: str) -> None:
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help=set_help)
+    p.add_argument(
+        "--guess",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override an unknown's initial guess (repeatable)",
+    )
+
+
 def _add_common_scenario(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="a built-in name (delay-id list) or a path to a .toml file")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    import estimators
-
-    parser = OneLineParser(
-        prog="delay-id",
-        description="On-line delay identification in time-delay systems "
-        "(Drakunov, Perruquetti, Richard, Belkoura 2006).",
-        epilog="Exit codes: 0 done; 1 done, but a log file could not be written (or a compare "
-        "cell failed); 2 a bad argument, file or data (one line says what and where).",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
-    sub.required = True
-
+def add_run_parsers(sub) -> None:
+    """Add ``demo``, ``run``, ``fit``, ``list`` and ``check`` to an argparse subparsers object;
+    each sets ``func`` (looked up when the parser is built, so a replaced command is used)."""
     p = sub.add_parser("demo", help="run Example 1 with Algorithm A and print a summary")
     p.add_argument("--log-dir", default="runs", help="where the .rrd and .mcap logs go (./runs)")
     p.add_argument("--seed", type=seed_value, default=0)
@@ -379,20 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one estimator on one scenario")
     _add_common_scenario(p)
     p.add_argument(
-        "--estimator", default="algorithm_a", help=f"one of: {', '.join(estimators.available())}"
+        "--estimator", default="algorithm_a", help=f"one of: {', '.join(estimator_names())}"
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="an estimator parameter (repeatable), e.g. --set gain=0.3",
-    )
-    p.add_argument(
-        "--guess",
-        action="append",
-        metavar="NAME=VALUE",
-        help="override an unknown's initial guess (repeatable)",
-    )
+    _add_estimator_options(p, "an estimator parameter (repeatable), e.g. --set gain=0.3")
     p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--log-dir", default=None, help="write .rrd and .mcap logs there")
     p.add_argument("--method", choices=("rk4", "euler"), default="rk4")
@@ -420,15 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="default: algorithm_c without x' or with a held input, else algorithm_a",
     )
-    p.add_argument(
-        "--set", action="append", metavar="KEY=VALUE", help="an estimator parameter (repeatable)"
-    )
-    p.add_argument(
-        "--guess",
-        action="append",
-        metavar="NAME=VALUE",
-        help="override an unknown's initial guess (repeatable)",
-    )
+    _add_estimator_options(p, "an estimator parameter (repeatable)")
     p.add_argument(
         "--columns",
         default=None,
@@ -452,87 +348,3 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check)
-
-    try:
-        from .compare import add_compare_parser
-    except ImportError:
-        add_compare_parser = None
-    if add_compare_parser is not None:
-        add_compare_parser(sub)
-    try:
-        from .figures import add_figures_parser
-    except ImportError:
-        add_figures_parser = None
-    if add_figures_parser is not None:
-        add_figures_parser(sub)
-    return parser
-
-
-#: the subcommands that step environments and estimators (and so need the compiled kernels)
-COMPILING = ("demo", "run", "fit", "compare", "check", "figures")
-
-
-def _one_line_warnings() -> None:
-    """Show a scenario's warnings as one line on stderr, like the errors."""
-    import warnings
-
-    from delay_env.scenario import ScenarioWarning
-
-    default = warnings.showwarning
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, ScenarioWarning):
-            print(f"warning: {message}", file=sys.stderr)
-        else:
-            default(message, category, filename, lineno, file, line)
-
-    warnings.showwarning = show
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``delay-id``; returns the exit code."""
-    from delay_env import DataError, ScenarioError
-    from logging_tools import LoggingError
-
-    from .base import NotApplicable
-
-    _one_line_warnings()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        if args.command in COMPILING:
-            from .warmup import ensure_compiled
-
-            ensure_compiled()
-        code = int(args.func(args) or 0)
-        sys.stdout.flush()  # a reader that went away shows here, not at exit
-        return code
-    except BrokenPipeError:
-        # the reader went away (``delay-id check x | head``): stop quietly, as Unix tools do
-        # (before OSError below: a broken pipe is one)
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except (ScenarioError, DataError, NotApplicable, UsageError, LoggingError) as exc:
-        print(f"delay-id {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except MemoryError:
-        print(
-            f"delay-id {args.command}: out of memory (a smaller scenario, fewer seeds, or a "
-            "larger memory budget: DELAY_ID_MEMORY_BUDGET)",
-            file=sys.stderr,
-        )
-        return 2
-    except (ValueError, TypeError, OSError) as exc:
-        # bad parameters, unwritable directories, missing files: one line, exit 2
-        text = " ".join(str(exc).split())
-        print(f"delay-id {args.command}: {type(exc).__name__}: {text}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
