@@ -36,6 +36,8 @@ from delay_env.jit import kernel
 _jit = kernel()
 # no reference counting in the per-sub-env helpers (see `delay_env.core`)
 _hot = kernel(_nrt=False)
+# the per-sub-env steps of `sliding_mode_update`, inlined into its loop over the batch
+_hot_inline = kernel(_nrt=False, inline="always")
 
 LAW_A, LAW_B, LAW_C = 0, 1, 2
 EXPLICIT, IMPLICIT, SATURATED = 0, 1, 2
@@ -87,11 +89,11 @@ def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, ja
                 history_prefix_at(hist, i, k, -d, pi, pf, work, pm0, pm1)
                 history_value_at(hist, i, k, -d, -d + 1.0, pi, pf, work, ym)
             else:
-                for l in range(n):
-                    work[pm0 + l] = 0.0
-                    work[pm1 + l] = 0.0
-                    work[ym + l] = x0[l]
-                    work[ym + n + l] = 0.0
+                for state in range(n):
+                    work[pm0 + state] = 0.0
+                    work[pm1 + state] = 0.0
+                    work[ym + state] = x0[state]
+                    work[ym + n + state] = 0.0
             if p > 0:
                 input_prefix_at(sig, so, s, pi, pf, work, ps0 + n, ps1 + n)
                 input_prefix_at(sig, so, -d, pi, pf, work, pm0 + n, pm1 + n)
@@ -242,51 +244,327 @@ def centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, 
     buf scratch of 2 (q + 1) n floats. Returns the first grid point that changed."""
     lo = k - 2 * q
     edges = k == 2 * q
-    for l in range(n):
+    for j in range(n):
         xd = 0.0
         xs = 0.0
         for a in range(2 * q + 1):
-            v = hist[(lo + a) % M, i, 0, l]
+            v = hist[(lo + a) % M, i, 0, j]
             xd += coef_d[a] * v
             xs += coef_s[a] * v
-        buf[l] = xs
-        buf[n + l] = xd
+        buf[j] = xs
+        buf[n + j] = xd
         if edges:
             for m in range(q):
                 xd = 0.0
                 xs = 0.0
                 for a in range(2 * q + 1):
-                    v = hist[a % M, i, 0, l]
+                    v = hist[a % M, i, 0, j]
                     xd += edge_d[m, a] * v
                     xs += edge_s[m, a] * v
-                buf[2 * n * (m + 1) + l] = xs
-                buf[2 * n * (m + 1) + n + l] = xd
+                buf[2 * n * (m + 1) + j] = xs
+                buf[2 * n * (m + 1) + n + j] = xd
     c = (k - q) % M
-    for l in range(n):
-        hist[c, i, 0, l] = buf[l]
-        hist[c, i, 1, l] = buf[n + l]
-        hist[c, i, 2, l] = buf[n + l]
+    for j in range(n):
+        hist[c, i, 0, j] = buf[j]
+        hist[c, i, 1, j] = buf[n + j]
+        hist[c, i, 2, j] = buf[n + j]
         if edges:
             for m in range(q):
-                hist[m % M, i, 0, l] = buf[2 * n * (m + 1) + l]
-                hist[m % M, i, 1, l] = buf[2 * n * (m + 1) + n + l]
-                hist[m % M, i, 2, l] = buf[2 * n * (m + 1) + n + l]
+                hist[m % M, i, 0, j] = buf[2 * n * (m + 1) + j]
+                hist[m % M, i, 1, j] = buf[2 * n * (m + 1) + n + j]
+                hist[m % M, i, 2, j] = buf[2 * n * (m + 1) + n + j]
     first = 0 if edges else k - q
     for r in range(max(first, 1), k + 1):
         a = (r - 1) % M
         b = r % M
         ta = (r - 1) * dt
-        for l in range(n):
-            xa = hist[a, i, 0, l]
-            ma = hist[a, i, 2, l] * dt
-            xb = hist[b, i, 0, l]
-            mb = hist[b, i, 1, l] * dt
+        for j in range(n):
+            xa = hist[a, i, 0, j]
+            ma = hist[a, i, 2, j] * dt
+            xb = hist[b, i, 0, j]
+            mb = hist[b, i, 1, j] * dt
             # exact integrals of the cubic Hermite over [t_r-1, t_r], as `core.history_push`
             i0 = dt * (0.5 * xa + ma / 12.0 + 0.5 * xb - mb / 12.0)
             i1 = ta * i0 + dt * dt * (0.15 * xa + ma / 30.0 + 0.35 * xb - mb / 20.0)
-            hist[b, i, 3, l] = hist[a, i, 3, l] + i0
-            hist[b, i, 4, l] = hist[a, i, 4, l] + i1
+            hist[b, i, 3, j] = hist[a, i, 3, j] + i0
+            hist[b, i, 4, j] = hist[a, i, 4, j] + i1
     return first
+
+
+@_hot
+def _first_nonfinite(x_obs, xd_obs):
+    """The first sub-env whose observed x or x' is not finite, or -1."""
+    for i in range(x_obs.shape[0]):
+        for j in range(x_obs.shape[1]):
+            if not (math.isfinite(x_obs[i, j]) and math.isfinite(xd_obs[i, j])):
+                return i
+    return -1
+
+
+@_hot_inline
+def _push_observation(x_obs, xd_obs, i, k, hist, wflat, xo, pi, pf):
+    """Copy sub-env i's observation to wflat[xo:] (x, then x') and push it into the history as
+    step k."""
+    n = x_obs.shape[1]
+    for j in range(n):
+        wflat[xo + j] = x_obs[i, j]
+        wflat[xo + n + j] = xd_obs[i, j]
+    history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
+
+
+@_hot_inline
+def _filtered_row(value, jac, r, est, eo, ebar, gbar, i, alpha, first):
+    """The residual filter on row r of the linearisation Delta(theta) ~ e + G theta at the
+    estimate est[eo:eo+U]: e = value - G theta and G = jac[r] are averaged into ebar[i, r] and
+    gbar[i, r] (the first step starts them), jac[r] gets the averaged G. Returns the filtered
+    Delta, ebar + gbar theta."""
+    U = jac.shape[1]
+    e = value
+    for c in range(U):
+        e -= jac[r, c] * est[eo + c]
+    # ebar <- (1 - alpha) ebar + alpha e, gbar likewise
+    ebar[i, r] = e if first else (1.0 - alpha) * ebar[i, r] + alpha * e
+    filtered = ebar[i, r]
+    for c in range(U):
+        g = jac[r, c]
+        gbar[i, r, c] = g if first else (1.0 - alpha) * gbar[i, r, c] + alpha * g
+        jac[r, c] = gbar[i, r, c]
+        filtered += gbar[i, r, c] * est[eo + c]
+    return filtered
+
+
+@_hot_inline
+def _project_step(theta, i, step, low, high):
+    """theta[i] += step, projected onto [low, high]."""
+    for c in range(theta.shape[1]):
+        # projection onto [low, high] replaces st(h) of (26): a bound can be left inward
+        theta[i, c] = min(high[c], max(low[c], theta[i, c] + step[c]))
+
+
+@_hot_inline
+def _row_estimates(theta, theta_rows, row_cols, i, j, th):
+    """Equation j's view of the unknowns (th, (U,)): its own copies h_ij (49) where it keeps
+    them, the shared estimate elsewhere."""
+    for c in range(theta.shape[1]):
+        th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
+
+
+@_hot_inline
+def _keep_only_row(jac, rows, j):
+    """Use equation j alone: the mask `rows` and the sensitivity `jac` of every other row
+    cleared."""
+    for a in range(jac.shape[0]):
+        rows[a] = a == j
+        if a != j:
+            for c in range(jac.shape[1]):
+                jac[a, c] = 0.0
+
+
+@_hot_inline
+def _row_sign_step(jac, j, delta_j, rate, disc, eps_j, dt, step):
+    """Algorithm B's explicit (or saturated) step of equation j's copies."""
+    sw_j = _switch(delta_j, disc, eps_j)
+    for c in range(jac.shape[1]):
+        L = rate[c] / (abs(jac[j, c]) if jac[j, c] != 0.0 else 1.0)
+        # (49): d h_ij / dt = -L_i g_ij sign(Delta_j)
+        step[c] = -dt * L * jac[j, c] * sw_j
+
+
+@_hot_inline
+def _apply_row_step(theta_rows, row_cols, i, j, step, low, high, shared_step):
+    """Move equation j's copies h_ij by `step` (projected onto [low, high]); the columns it
+    keeps no copy of add their step to `shared_step`."""
+    for c in range(step.shape[0]):
+        if row_cols[j, c]:
+            v = theta_rows[i, j, c] + step[c]
+            theta_rows[i, j, c] = min(high[c], max(low[c], v))
+        else:
+            shared_step[c] += step[c]
+
+
+@_hot_inline
+def _merge_row_copies(theta, theta_rows, row_cols, i, shared_step, low, high):
+    """Algorithm B's reported estimate: the mean of the copies h_ij over the equations that
+    keep one; a column without copies moves by the sum of the equations' steps."""
+    n = row_cols.shape[0]
+    for c in range(theta.shape[1]):
+        count = 0
+        total = 0.0
+        for j in range(n):
+            if row_cols[j, c]:
+                count += 1
+                total += theta_rows[i, j, c]
+        if count > 0:
+            theta[i, c] = total / count
+        else:
+            theta[i, c] = min(high[c], max(low[c], theta[i, c] + shared_step[c]))
+
+
+@_hot_inline
+def _switching_function_at(k, i, model, est, eo, at, pv, delta, jac):
+    """Delta (n,) of (32) at grid step k of sub-env i's history, with the observed x' there,
+    and its sensitivity jac (n, U) at the estimate est[eo:eo+U] ((35) for a delay)."""
+    hist, sflat, pi, pf, dt, wflat, _ = model
+    xo, so, wo = at
+    n = delta.shape[0]
+    M = _dim(pi, core.D_M)
+    for a in range(n):
+        wflat[xo + n + a] = hist[k % M, i, 2, a]  # the observed x' at t_k
+    # (32): Delta = x' - sum_i [A_i x(t - h_i) + B_i u(t - h_i)] - W;  (35): g_i = d Delta / d h_i
+    residual_and_jacobian_at(
+        k * dt, k, hist, i, sflat, so, pi, pf, est, eo, wflat, xo + n, pv, delta, jac, wflat, wo
+    )
+
+
+@_hot_inline
+def _algorithm_b_update(i, k, kb, model, estimates, gains, stepping, smoothing, at, scratch):
+    """Algorithm B on sub-env i at grid step kb: each equation j moves its own copies h_ij of
+    the delays by its own scalar Delta_j, then the estimate is their mean (45)-(49). The
+    arguments are grouped as in `sliding_mode_update`."""
+    dt = model[4]
+    theta, _, theta_rows, row_cols, delta_out = estimates
+    gain, auto, gscale, decay = gains
+    _, disc, eps, low, high = stepping
+    alpha, ebar, gbar = smoothing
+    pv, delta, jac, rows, rate, step, mat, rhs, th, shared_step = scratch
+    n = delta.shape[0]
+    U = step.shape[0]
+    for c in range(U):
+        step[c] = 0.0
+        shared_step[c] = 0.0
+    for j in range(n):
+        _row_estimates(theta, theta_rows, row_cols, i, j, th)
+        # (45): Delta_j(t, h_1j, ...), equation j's switching function at its own copies
+        _switching_function_at(kb, i, model, th, 0, at, pv, delta, jac)
+        delta_out[i, j] = delta[j]
+        _keep_only_row(jac, rows, j)
+        if alpha < 1.0:
+            delta[j] = _filtered_row(delta[j], jac, j, th, 0, ebar, gbar, i, alpha, k == 1)
+            delta_out[i, j] = delta[j]
+        _rates(jac, gain, auto, gscale, i, decay, U, n, rate)
+        if disc == IMPLICIT:
+            _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
+        else:
+            _row_sign_step(jac, j, delta[j], rate, disc, eps[j], dt, step)
+        _apply_row_step(theta_rows, row_cols, i, j, step, low, high, shared_step)
+    _merge_row_copies(theta, theta_rows, row_cols, i, shared_step, low, high)
+    for a in range(n):
+        rows[a] = True
+
+
+@_hot_inline
+def _stacked_switching_function(i, k0, model, tflat, law, at, scratch, stacked):
+    """The switching function of sub-env i at `samples` grid points spread over the window,
+    all at the current theta: rows m*n..m*n+n-1 of stacked = (delta_s, jac_s, rows_s, ...)
+    hold Delta(t_k0 - m*spacing*dt) and its sensitivity; rows before the first step are
+    masked out of rows_s (the first sample never is)."""
+    hist, sflat, pi, pf, dt, wflat, x0 = model
+    wo = at[2]
+    so = at[1]
+    pv, delta, jac = scratch[0], scratch[1], scratch[2]
+    spacing, delta_s, jac_s, rows_s = stacked[0], stacked[1], stacked[2], stacked[3]
+    n = delta.shape[0]
+    U = jac.shape[1]
+    samples = delta_s.shape[0] // n
+    for m in range(samples):
+        km = k0 - m * spacing
+        for a in range(n):
+            r = m * n + a
+            rows_s[r] = km >= 1 or m == 0
+            delta_s[r] = 0.0
+            for c in range(U):
+                jac_s[r, c] = 0.0
+        if m > 0 and km < 1:
+            continue
+        tm = km * dt
+        if law == LAW_C:
+            # (55), (57): the integral form and its sensitivity
+            integral_residual(
+                tm, km, hist, i, sflat, so, pi, pf, tflat, i * U, x0[i], pv, delta, jac, wflat, wo
+            )
+        else:
+            _switching_function_at(km, i, model, tflat, i * U, at, pv, delta, jac)
+        for a in range(n):
+            delta_s[m * n + a] = delta[a]
+            for c in range(U):
+                jac_s[m * n + a, c] = jac[a, c]
+
+
+@_hot_inline
+def _sign_gradient_step(jac_s, delta_s, rate, disc, eps, n, dt, step):
+    """The explicit (or saturated) step of Algorithms A and C on the stacked Delta (rows of
+    n equations each, eps (n,) their boundary layers)."""
+    for c in range(jac_s.shape[1]):
+        mag = 0.0
+        total = 0.0
+        for r in range(delta_s.shape[0]):
+            mag += abs(jac_s[r, c])
+            total += jac_s[r, c] * _switch(delta_s[r], disc, eps[r % n])
+        L = rate[c] / mag if mag > 0.0 else 0.0
+        # (36) / (56): d theta_c / dt = -L_c < d Delta / d theta_c, sign(Delta) >
+        step[c] = -dt * L * total
+
+
+@_hot_inline
+def _algorithm_a_c_update(
+    i, k, k0, model, estimates, gains, stepping, smoothing, at, scratch, stacked
+):
+    """Algorithm A (36) or C (56) on sub-env i, its switching function stacked at the grid
+    steps k0, k0 - spacing, ... (`_stacked_switching_function`). The arguments are grouped as
+    in `sliding_mode_update`."""
+    theta, tflat, _, _, delta_out = estimates
+    gain, auto, gscale, decay = gains
+    law, disc, eps, low, high = stepping
+    alpha, ebar, gbar = smoothing
+    rate, step = scratch[4], scratch[5]
+    _, delta_s, jac_s, rows_s, mat_s, rhs_s = stacked
+    dt = model[4]
+    n = delta_out.shape[1]
+    U = theta.shape[1]
+    _stacked_switching_function(i, k0, model, tflat, law, at, scratch, stacked)
+    if alpha < 1.0:
+        first = k == 1
+        for r in range(delta_s.shape[0]):
+            delta_s[r] = _filtered_row(
+                delta_s[r], jac_s, r, tflat, i * U, ebar, gbar, i, alpha, first
+            )
+    for j in range(n):
+        delta_out[i, j] = delta_s[j]
+    _rates(jac_s, gain, auto, gscale, i, decay, U, delta_s.shape[0], rate)
+    if disc == IMPLICIT:
+        _implicit_step(delta_s, jac_s, rows_s, rate, dt, U, step, mat_s, rhs_s)
+    else:
+        _sign_gradient_step(jac_s, delta_s, rate, disc, eps, n, dt, step)
+    _project_step(theta, i, step, low, high)
+
+
+@_jit
+def _law_buffers(n, U, n_params, samples, spacing):
+    """The scratch of `sliding_mode_update`: the per-equation buffers (Algorithm B's, and
+    those of each sample of the stacked switching function), then the stacked ones, after
+    the spacing of the stacked samples (grid steps)."""
+    scratch = (
+        np.empty(max(n_params, 1)),  # pv: the parameter values
+        np.empty(n),  # delta
+        np.empty((n, U)),  # jac
+        np.ones(n, dtype=np.bool_),  # rows: the equations used
+        np.empty(U),  # rate
+        np.empty(U),  # step
+        np.empty((n, n)),  # mat
+        np.empty(n),  # rhs
+        np.empty(U),  # th: the estimates one equation of Algorithm B sees
+        np.empty(U),  # Algorithm B's step of the columns without per-equation copies
+    )
+    m = samples * n
+    stacked = (
+        spacing,
+        np.empty(m),  # delta_s
+        np.empty((m, U)),  # jac_s
+        np.ones(m, dtype=np.bool_),  # rows_s
+        np.empty((m, m)),  # mat_s
+        np.empty(m),  # rhs_s
+    )
+    return scratch, stacked
 
 
 @_jit
@@ -348,49 +626,29 @@ def sliding_mode_update(
         shifted system (31) of the paper's footnote 5. The first 2q steps hold the estimate.
     Returns -1, or the first sub-env whose observation is not finite (nothing then changes).
     """
-    N = x_obs.shape[0]
-    n = x_obs.shape[1]
+    bad = _first_nonfinite(x_obs, xd_obs)
+    if bad >= 0:
+        return bad
+    N, n = x_obs.shape
     U = theta.shape[1]
-    P = _dim(pi, core.D_P_)
-    for i in range(N):
-        for l in range(n):
-            if not (math.isfinite(x_obs[i, l]) and math.isfinite(xd_obs[i, l])):
-                return i
-    pv = np.empty(max(P, 1))
-    delta = np.empty(n)
-    jac = np.empty((n, U))
-    rate = np.empty(U)
-    step = np.empty(U)
-    mat = np.empty((n, n))
-    rhs = np.empty(n)
-    rows = np.ones(n, dtype=np.bool_)
-    th = np.empty(U)
-    delta_s = np.empty(samples * n)
-    jac_s = np.empty((samples * n, U))
-    rows_s = np.ones(samples * n, dtype=np.bool_)
-    mat_s = np.empty((samples * n, samples * n))
-    rhs_s = np.empty(samples * n)
-    acc = np.empty(U)
-    # flat buffers and offsets: no array views (and their reference counting) per sub-env
+    scratch, stacked = _law_buffers(n, U, _dim(pi, core.D_P_), samples, spacing)
+    # flat buffers and offsets: no array views (and their reference counting) per sub-env;
+    # the tuples group the arguments of the law steps (free in compiled code)
     wflat = work.reshape(-1)
-    row = work.shape[1]
-    tflat = theta.reshape(-1)
-    sflat = sigs.reshape(-1)
-    sw = sigs.shape[1]
+    model = (hist, sigs.reshape(-1), pi, pf, dt, wflat, x0)
+    estimates = (theta, theta.reshape(-1), theta_rows, row_cols, delta_out)
+    gains = (gain, auto, gscale, decay)
+    stepping = (law, disc, eps, low, high)
+    smoothing = (alpha, ebar, gbar)
     M = _dim(pi, core.D_M)
-    shift = q
     fit = np.empty(2 * (q + 1) * n)
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
-        base = i * row
-        xo = base  # the observation x, x' at work[xo:], work[xo + n:]
-        so = i * sw
-        wo = base + 2 * n  # scratch of the residual evaluations
-        for l in range(n):
-            wflat[xo + l] = x_obs[i, l]
-            wflat[xo + n + l] = xd_obs[i, l]
-        history_push_at(hist, i, k, wflat, xo, wflat, xo + n, wflat, xo + n, pi, pf)
+        xo = i * work.shape[1]  # the observation x, x' at work[xo:], work[xo + n:]
+        # then the scratch of the residual evaluations at work[xo + 2n:]; sub-env i's input
+        at = (xo, i * sigs.shape[1], xo + 2 * n)
+        _push_observation(x_obs, xd_obs, i, k, hist, wflat, xo, pi, pf)
         if q > 0:
             if k < 2 * q:
                 continue  # the centred fit needs x_0 ... x_2q: hold the estimate
@@ -399,174 +657,13 @@ def sliding_mode_update(
             centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, fit)
         if law == LAW_B:
             # (45)-(49): each equation j with its own copies h_ij of the delays
-            for c in range(U):
-                step[c] = 0.0
-                acc[c] = 0.0
-            kb = k - shift
-            for l in range(n):
-                wflat[xo + n + l] = hist[kb % M, i, 2, l]  # x' at t_kb
-            for j in range(n):
-                for c in range(U):
-                    th[c] = theta_rows[i, j, c] if row_cols[j, c] else theta[i, c]
-                residual_and_jacobian_at(
-                    kb * dt,
-                    kb,
-                    hist,
-                    i,
-                    sflat,
-                    so,
-                    pi,
-                    pf,
-                    th,
-                    0,
-                    wflat,
-                    xo + n,
-                    pv,
-                    delta,
-                    jac,
-                    wflat,
-                    wo,
-                )
-                delta_out[i, j] = delta[j]
-                for a in range(n):
-                    rows[a] = a == j
-                    if a != j:
-                        for c in range(U):
-                            jac[a, c] = 0.0
-                if alpha < 1.0:
-                    # the residual filter on equation j's linearisation (see below)
-                    e = delta[j]
-                    for c in range(U):
-                        e -= jac[j, c] * th[c]
-                    ebar[i, j] = e if k == 1 else (1.0 - alpha) * ebar[i, j] + alpha * e
-                    filtered = ebar[i, j]
-                    for c in range(U):
-                        g = jac[j, c]
-                        gbar[i, j, c] = g if k == 1 else (1.0 - alpha) * gbar[i, j, c] + alpha * g
-                        jac[j, c] = gbar[i, j, c]
-                        filtered += gbar[i, j, c] * th[c]
-                    delta[j] = filtered
-                    delta_out[i, j] = filtered
-                _rates(jac, gain, auto, gscale, i, decay, U, n, rate)
-                if disc == IMPLICIT:
-                    _implicit_step(delta, jac, rows, rate, dt, U, step, mat, rhs)
-                else:
-                    sw_j = _switch(delta[j], disc, eps[j])
-                    for c in range(U):
-                        L = rate[c] / (abs(jac[j, c]) if jac[j, c] != 0.0 else 1.0)
-                        # (49): d h_ij / dt = -L_i g_ij sign(Delta_j)
-                        step[c] = -dt * L * jac[j, c] * sw_j
-                for c in range(U):
-                    if row_cols[j, c]:
-                        v = theta_rows[i, j, c] + step[c]
-                        theta_rows[i, j, c] = min(high[c], max(low[c], v))
-                    else:
-                        acc[c] += step[c]
-            for c in range(U):
-                count = 0
-                total = 0.0
-                for j in range(n):
-                    if row_cols[j, c]:
-                        count += 1
-                        total += theta_rows[i, j, c]
-                if count > 0:
-                    theta[i, c] = total / count
-                else:
-                    theta[i, c] = min(high[c], max(low[c], theta[i, c] + acc[c]))
-            for a in range(n):
-                rows[a] = True
-            continue
-        # the switching function at `samples` grid points spread over the window, all
-        # evaluated at the current theta: rows m*n..m*n+n-1 hold Delta(t - m*spacing*dt)
-        for m in range(samples):
-            km = k - shift - m * spacing
-            for a in range(n):
-                r = m * n + a
-                rows_s[r] = km >= 1 or m == 0
-                delta_s[r] = 0.0
-                for c in range(U):
-                    jac_s[r, c] = 0.0
-            if m > 0 and km < 1:
-                continue
-            tm = km * dt
-            bm = km % M
-            if law == LAW_C:
-                integral_residual(
-                    tm,
-                    km,
-                    hist,
-                    i,
-                    sflat,
-                    so,
-                    pi,
-                    pf,
-                    tflat,
-                    i * U,
-                    x0[i],
-                    pv,
-                    delta,
-                    jac,
-                    wflat,
-                    wo,
-                )
-            else:
-                for l in range(n):
-                    wflat[xo + n + l] = hist[bm, i, 2, l]  # the observed x' at t_km
-                residual_and_jacobian_at(
-                    tm,
-                    km,
-                    hist,
-                    i,
-                    sflat,
-                    so,
-                    pi,
-                    pf,
-                    tflat,
-                    i * U,
-                    wflat,
-                    xo + n,
-                    pv,
-                    delta,
-                    jac,
-                    wflat,
-                    wo,
-                )
-            for a in range(n):
-                delta_s[m * n + a] = delta[a]
-                for c in range(U):
-                    jac_s[m * n + a, c] = jac[a, c]
-        if alpha < 1.0:
-            first = k == 1
-            for r in range(samples * n):
-                e = delta_s[r]
-                for c in range(U):
-                    e -= jac_s[r, c] * theta[i, c]
-                ebar[i, r] = e if first else (1.0 - alpha) * ebar[i, r] + alpha * e
-                filtered = ebar[i, r]
-                for c in range(U):
-                    g = jac_s[r, c]
-                    gbar[i, r, c] = g if first else (1.0 - alpha) * gbar[i, r, c] + alpha * g
-                    jac_s[r, c] = gbar[i, r, c]
-                    filtered += gbar[i, r, c] * theta[i, c]
-                delta_s[r] = filtered
-        for j in range(n):
-            delta_out[i, j] = delta_s[j]
-        _rates(jac_s, gain, auto, gscale, i, decay, U, samples * n, rate)
-        if disc == IMPLICIT:
-            _implicit_step(delta_s, jac_s, rows_s, rate, dt, U, step, mat_s, rhs_s)
+            _algorithm_b_update(
+                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch
+            )
         else:
-            # (36) / (56): d theta_c / dt = -L_c < d Delta / d theta_c, sign(Delta) >
-            for c in range(U):
-                mag = 0.0
-                total = 0.0
-                for r in range(samples * n):
-                    mag += abs(jac_s[r, c])
-                    total += jac_s[r, c] * _switch(delta_s[r], disc, eps[r % n])
-                L = rate[c] / mag if mag > 0.0 else 0.0
-                step[c] = -dt * L * total
-        for c in range(U):
-            # projection onto [low, high] replaces st(h) of (26): a bound can be left inward
-            theta[i, c] = min(high[c], max(low[c], theta[i, c] + step[c]))
+            _algorithm_a_c_update(
+                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch, stacked
+            )
     return -1
 
 
@@ -579,14 +676,14 @@ def levant_differentiator(x_obs, z, C, dt, out):
     z (N, n, 2) holds (z0, z1); out (N, n) gets z1 ~ x'. C (N, n) bounds |x''|."""
     N, n = x_obs.shape
     for i in range(N):
-        for l in range(n):
-            e = z[i, l, 0] - x_obs[i, l]
+        for j in range(n):
+            e = z[i, j, 0] - x_obs[i, j]
             s = 1.0 if e > 0 else (-1.0 if e < 0 else 0.0)
-            c = C[i, l]
-            v = -1.5 * math.sqrt(c * abs(e)) * s + z[i, l, 1]
-            z[i, l, 0] += dt * v
-            z[i, l, 1] += -dt * 1.1 * c * s
-            out[i, l] = z[i, l, 1]
+            c = C[i, j]
+            v = -1.5 * math.sqrt(c * abs(e)) * s + z[i, j, 1]
+            z[i, j, 0] += dt * v
+            z[i, j, 1] += -dt * 1.1 * c * s
+            out[i, j] = z[i, j, 1]
 
 
 @_jit

@@ -38,6 +38,8 @@ from ._base import push_observation
 __all__ = ["identifier_update", "model_rhs", "GRADIENT", "LEAST_SQUARES"]
 
 _jit = kernel()
+# the per-sub-env steps of `identifier_update`, inlined into its loop over the batch
+_inline = kernel(inline="always")
 
 GRADIENT, LEAST_SQUARES = 0, 1
 
@@ -86,6 +88,167 @@ def _project_groups(step, group, n_groups, F, law):
             if group[d] >= 0:
                 acc += F[c, d] * lam[group[d]]
         step[c] -= acc
+
+
+@_inline
+def _advance_identifier(i, x, xhat, x_prev, f_prev, f, G, dt, dx_out):
+    """Advance sub-env i's identifier state x_hat over one step and put Delta x = x - x_hat
+    into dx_out[i]."""
+    n = f.shape[0]
+    # (12), trapezoidal on the grid, series-parallel (measured x in the delayed terms):
+    # x_hat' = sum_i A_i x(t - h_i) + B_i u(t - h_i) - G (x - x_hat)
+    for j in range(n):
+        gdx = 0.0
+        for col in range(n):
+            gdx += G[j, col] * (x_prev[i, col] - xhat[i, col])
+        xhat[i, j] += 0.5 * dt * (f_prev[i, j] + f[j]) - dt * gdx
+    for j in range(n):
+        dx_out[i, j] = x[i, j] - xhat[i, j]
+
+
+@_inline
+def _gradient_step(i, J, P, dx, gain, auto, scale, decay, group, n_groups, dt, Pdx, gscale, step):
+    """The gradient law's step of sub-env i: fixed gains Gamma_c, or rate_c / s_c with s_c
+    (scale[i, c]) a decaying peak of |J_c|^2, shared by the columns of a group."""
+    n, U = J.shape
+    for j in range(n):
+        acc = 0.0
+        for col in range(n):
+            acc += P[j, col] * dx[i, col]
+        Pdx[j] = acc
+    for c in range(U):
+        mag = 0.0
+        for j in range(n):
+            mag += J[j, c] * J[j, c]
+        scale[i, c] = max(mag, scale[i, c] * decay)
+    for g in range(n_groups):
+        gscale[g] = 0.0
+    for c in range(U):
+        if group[c] >= 0:
+            gscale[group[c]] = max(gscale[group[c]], scale[i, c])
+    # (13): d theta_c/dt = Gamma_c J_c^T P Delta x  (F_i P Delta x x^T(t - h_i) entry-wise)
+    for c in range(U):
+        acc = 0.0
+        for j in range(n):
+            acc += J[j, c] * Pdx[j]
+        if auto:
+            s = gscale[group[c]] if group[c] >= 0 else scale[i, c]
+            Gam = gain[c] / s if s > 0.0 else 0.0
+        else:
+            Gam = gain[c]
+        step[c] = dt * Gam * acc
+
+
+@_inline
+def _advance_swapping_filters(i, J, J_prev, theta, G, phi, zeta, dt, Jbar, zeta_new):
+    """Advance sub-env i's swapping filters phi (n, U) and zeta (n,) over one step (Euler on
+    the G term, trapezoidal on J, as (12) is discretised)."""
+    n, U = J.shape
+    # phi' = G phi + J, zeta' = G zeta + J theta_hat
+    for j in range(n):
+        for c in range(U):
+            Jbar[j, c] = 0.5 * (J_prev[i, j, c] + J[j, c])
+    for j in range(n):
+        zacc = 0.0
+        for c in range(U):
+            zacc += Jbar[j, c] * theta[i, c]
+        gz = 0.0
+        for col in range(n):
+            gz += G[j, col] * zeta[i, col]
+        zeta_new[j] = zeta[i, j] + dt * (gz + zacc)
+    for j in range(n):
+        zeta[i, j] = zeta_new[j]
+    for c in range(U):
+        for j in range(n):
+            gp = 0.0
+            for col in range(n):
+                gp += G[j, col] * phi[i, col, c]
+            Jbar[j, c] = phi[i, j, c] + dt * (gp + Jbar[j, c])
+    for j in range(n):
+        for c in range(U):
+            phi[i, j, c] = Jbar[j, c]
+
+
+@_inline
+def _least_squares_step(i, dx, phi, zeta, theta, F, dt, eps, FphiT, S, K, step):
+    """The recursive least-squares step of sub-env i on the swapped error (module docstring);
+    leaves its gain K (U, n) and F phi^T (U, n) for `_update_covariance`."""
+    n = eps.shape[0]
+    U = step.shape[0]
+    # eps = y - phi theta_hat,  y = Delta x + zeta
+    for j in range(n):
+        acc = dx[i, j] + zeta[i, j]
+        for c in range(U):
+            acc -= phi[i, j, c] * theta[i, c]
+        eps[j] = acc
+    # RLS with measurement weight dt: K = F phi^T (I/dt + phi F phi^T)^-1
+    for c in range(U):
+        for j in range(n):
+            acc = 0.0
+            for d in range(U):
+                acc += F[i, c, d] * phi[i, j, d]
+            FphiT[c, j] = acc
+    for a in range(n):
+        for b in range(n):
+            acc = 0.0
+            for c in range(U):
+                acc += phi[i, a, c] * FphiT[c, b]
+            S[a, b] = acc + (1.0 / dt if a == b else 0.0)
+    Sinv = np.linalg.inv(S)
+    for c in range(U):
+        for j in range(n):
+            acc = 0.0
+            for col in range(n):
+                acc += FphiT[c, col] * Sinv[col, j]
+            K[c, j] = acc
+    # theta_hat += K (y - phi theta_hat)
+    for c in range(U):
+        acc = 0.0
+        for j in range(n):
+            acc += K[c, j] * eps[j]
+        step[c] = acc
+
+
+@_inline
+def _update_covariance(i, K, FphiT, F, F_cap, forget):
+    """F <- (F - K phi F) / lambda for sub-env i, kept symmetric, its diagonal capped."""
+    U, n = K.shape
+    for c in range(U):
+        for d in range(c, U):
+            acc = F[i, c, d]
+            for j in range(n):
+                acc -= K[c, j] * FphiT[d, j]
+            acc /= forget
+            F[i, c, d] = acc
+            F[i, d, c] = acc
+    for c in range(U):
+        if F[i, c, c] > F_cap[c]:
+            r = F_cap[c] / F[i, c, c]
+            for d in range(U):
+                F[i, c, d] *= r
+                F[i, d, c] *= r
+            F[i, c, c] = F_cap[c]
+
+
+@_inline
+def _apply_step(i, x, f, J, step, low, high, theta, f_prev, J_prev, x_prev):
+    """theta[i] += step projected onto [low, high]; f, J and x kept for the next step's
+    trapezoid, f moved to the new theta."""
+    n, U = J.shape
+    for j in range(n):
+        f_prev[i, j] = f[j]
+        for c in range(U):
+            J_prev[i, j, c] = J[j, c]
+    for c in range(U):
+        new = min(high[c], max(low[c], theta[i, c] + step[c]))
+        # f is linear in theta: f(t_k, theta_k) = f(t_k, theta_k-1) + J (theta_k - theta_k-1)
+        d = new - theta[i, c]
+        if d != 0.0:
+            for j in range(n):
+                f_prev[i, j] += J[j, c] * d
+        theta[i, c] = new
+    for j in range(n):
+        x_prev[i, j] = x[i, j]
 
 
 @_jit
@@ -150,128 +313,16 @@ def identifier_update(
     for i in range(N):
         k, t = push_observation(hist, kstep, i, x[i], xd[i], pi, pf)
         model_rhs(t, k, hist, i, sigs[i], pi, pf, theta[i], pv, zeros, f, J, work[i])
-        # (12), trapezoidal on the grid, series-parallel (measured x in the delayed terms):
-        # x_hat' = sum_i A_i x(t - h_i) + B_i u(t - h_i) - G (x - x_hat)
-        for j in range(n):
-            gdx = 0.0
-            for l in range(n):
-                gdx += G[j, l] * (x_prev[i, l] - xhat[i, l])
-            xhat[i, j] += 0.5 * dt * (f_prev[i, j] + f[j]) - dt * gdx
-        for j in range(n):
-            dx_out[i, j] = x[i, j] - xhat[i, j]
+        _advance_identifier(i, x, xhat, x_prev, f_prev, f, G, dt, dx_out)  # (12)
         if law == GRADIENT:
-            for j in range(n):
-                acc = 0.0
-                for l in range(n):
-                    acc += P[j, l] * dx_out[i, l]
-                Pdx[j] = acc
-            # gains: fixed Gamma_c, or rate_c / s_c with s_c a decaying peak of |J_c|^2
-            for c in range(U):
-                mag = 0.0
-                for j in range(n):
-                    mag += J[j, c] * J[j, c]
-                scale[i, c] = max(mag, scale[i, c] * decay)
-            for g in range(n_groups):
-                gscale[g] = 0.0
-            for c in range(U):
-                if group[c] >= 0:
-                    gscale[group[c]] = max(gscale[group[c]], scale[i, c])
-            # (13): d theta_c/dt = Gamma_c J_c^T P Delta x  (F_i P Delta x x^T(t - h_i) entry-wise)
-            for c in range(U):
-                acc = 0.0
-                for j in range(n):
-                    acc += J[j, c] * Pdx[j]
-                if auto:
-                    s = gscale[group[c]] if group[c] >= 0 else scale[i, c]
-                    Gam = gain[c] / s if s > 0.0 else 0.0
-                else:
-                    Gam = gain[c]
-                step[c] = dt * Gam * acc
+            _gradient_step(
+                i, J, P, dx_out, gain, auto, scale, decay, group, n_groups, dt, Pdx, gscale, step
+            )
         else:
-            # swapping filters: phi' = G phi + J, zeta' = G zeta + J theta_hat
-            for j in range(n):
-                for c in range(U):
-                    Jbar[j, c] = 0.5 * (J_prev[i, j, c] + J[j, c])
-            for j in range(n):
-                zacc = 0.0
-                for c in range(U):
-                    zacc += Jbar[j, c] * theta[i, c]
-                gz = 0.0
-                for l in range(n):
-                    gz += G[j, l] * zeta[i, l]
-                eps[j] = zeta[i, j] + dt * (gz + zacc)
-            for j in range(n):
-                zeta[i, j] = eps[j]
-            for c in range(U):
-                for j in range(n):
-                    gp = 0.0
-                    for l in range(n):
-                        gp += G[j, l] * phi[i, l, c]
-                    Jbar[j, c] = phi[i, j, c] + dt * (gp + Jbar[j, c])
-            for j in range(n):
-                for c in range(U):
-                    phi[i, j, c] = Jbar[j, c]
-            # eps = y - phi theta_hat,  y = Delta x + zeta
-            for j in range(n):
-                acc = dx_out[i, j] + zeta[i, j]
-                for c in range(U):
-                    acc -= phi[i, j, c] * theta[i, c]
-                eps[j] = acc
-            # RLS with measurement weight dt: K = F phi^T (I/dt + phi F phi^T)^-1
-            for c in range(U):
-                for j in range(n):
-                    acc = 0.0
-                    for d in range(U):
-                        acc += F[i, c, d] * phi[i, j, d]
-                    FphiT[c, j] = acc
-            for a in range(n):
-                for b in range(n):
-                    acc = 0.0
-                    for c in range(U):
-                        acc += phi[i, a, c] * FphiT[c, b]
-                    S[a, b] = acc + (1.0 / dt if a == b else 0.0)
-            Sinv = np.linalg.inv(S)
-            for c in range(U):
-                for j in range(n):
-                    acc = 0.0
-                    for l in range(n):
-                        acc += FphiT[c, l] * Sinv[l, j]
-                    K[c, j] = acc
-            for c in range(U):
-                acc = 0.0
-                for j in range(n):
-                    acc += K[c, j] * eps[j]
-                step[c] = acc
-            # F <- (F - K phi F) / lambda, symmetric, diagonal capped
-            for c in range(U):
-                for d in range(c, U):
-                    acc = F[i, c, d]
-                    for j in range(n):
-                        acc -= K[c, j] * FphiT[d, j]
-                    acc /= forget
-                    F[i, c, d] = acc
-                    F[i, d, c] = acc
-            for c in range(U):
-                if F[i, c, c] > F_cap[c]:
-                    r = F_cap[c] / F[i, c, c]
-                    for d in range(U):
-                        F[i, c, d] *= r
-                        F[i, d, c] *= r
-                    F[i, c, c] = F_cap[c]
+            _advance_swapping_filters(i, J, J_prev, theta, G, phi, zeta, dt, Jbar, eps)
+            _least_squares_step(i, dx_out, phi, zeta, theta, F, dt, eps, FphiT, S, K, step)
+            _update_covariance(i, K, FphiT, F, F_cap, forget)
         # eq. (14) groups: the weights of one delay's fictitious terms keep their sum
         if project and n_groups > 0:
             _project_groups(step, group, n_groups, F[i], law)
-        for j in range(n):
-            f_prev[i, j] = f[j]
-            for c in range(U):
-                J_prev[i, j, c] = J[j, c]
-        for c in range(U):
-            new = min(high[c], max(low[c], theta[i, c] + step[c]))
-            # f is linear in theta: f(t_k, theta_k) = f(t_k, theta_k-1) + J (theta_k - theta_k-1)
-            d = new - theta[i, c]
-            if d != 0.0:
-                for j in range(n):
-                    f_prev[i, j] += J[j, c] * d
-            theta[i, c] = new
-        for j in range(n):
-            x_prev[i, j] = x[i, j]
+        _apply_step(i, x, f, J, step, low, high, theta, f_prev, J_prev, x_prev)
