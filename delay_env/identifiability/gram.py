@@ -56,6 +56,7 @@ def _gram_sums(trajectory: Trajectory, grid: _Grid, sizes: _ModelSizes, rho: flo
     names = sc.unknown_names
     U = sc.action_size
     R = sizes.ranges
+    # G_w = [sum_k (S D)^T (S D) ds + sum_e R_j ||v_e||^2 / (2 rho) e_j e_j^T] / sum_k s2 ds
     per = np.einsum("kni,knj->kij", sizes.SD, sizes.SD) * grid.ds
     smooth = per.sum(0)
     impulse_count = {name: 0 for name in _unknown_delays(sc)}
