@@ -33,6 +33,7 @@ group of one: it does the same arithmetic as a sub-env of any batch.
 
 **Modules**, each importing only those above it:
 
+- `decorators`: the kernels' compile options (`delay_env.jit.kernel`);
 - `layout`: the offsets of the packed arrays (``IS_*``, ``FS_*``, ``D_*``), the history's
   fields (``H_*``), the output row, a sub-env's work row and the shared scratch;
 - `packing`: `pack_plant`, a `Scenario` into the int array ``pi`` and the float array ``pf``;
