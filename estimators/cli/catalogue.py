@@ -2,16 +2,16 @@
 
 Importing an estimator module compiles nothing but does import numba (its kernels are
 decorated at import), which costs a second or more: ``delay-id --help`` and ``delay-id list``
-read the names and first docstring lines from the source instead. The registry
+read the names and first docstring lines from the source text instead. The registry
 (`estimators.base.available`) stays the authority: ``tests/estimators/test_cli_startup.py``
 checks that both agree.
 """
 
 from __future__ import annotations
 
-import ast
 import functools
 import importlib.util
+import re
 from pathlib import Path
 
 __all__ = ["builtin_estimators", "estimator_names"]
@@ -31,21 +31,24 @@ def _source_files(module: str) -> list[Path]:
     return [origin]
 
 
-def _registered(tree: ast.Module):
-    """(name, summary) of every class decorated with ``register`` that sets ``name = "..."``."""
-    for node in tree.body:
-        if not isinstance(node, ast.ClassDef):
+#: a registered class: its decorator line, its ``class`` line and its body (up to the next line
+#: that is not indented)
+_REGISTERED = re.compile(r"^@register[ \t]*\n(class \w+.*?)(?=^\S)", re.MULTILINE | re.DOTALL)
+_DOC = re.compile(r'^class [^\n]*:[ \t]*\n[ \t]+(?:r?"""|\'\'\')[ \t]*(.*?)[ \t]*$', re.MULTILINE)
+_NAME = re.compile(r'^    name = "([^"]+)"', re.MULTILINE)
+
+
+def _registered(source: str):
+    """(name, summary) of every class decorated with ``@register`` that sets ``name = "..."``
+    (a scan of the text: parsing every file with `ast` took a tenth of a second)."""
+    for match in _REGISTERED.finditer(source + "\n#"):
+        body = match.group(1)
+        name = _NAME.search(body)
+        if name is None:
             continue
-        if not any(isinstance(d, ast.Name) and d.id == "register" for d in node.decorator_list):
-            continue
-        for stmt in node.body:
-            if (
-                isinstance(stmt, ast.Assign)
-                and any(isinstance(t, ast.Name) and t.id == "name" for t in stmt.targets)
-                and isinstance(stmt.value, ast.Constant)
-            ):
-                doc = (ast.get_docstring(node, clean=False) or "").strip().splitlines()
-                yield str(stmt.value.value), doc[0] if doc else ""
+        doc = _DOC.match(body)
+        summary = doc.group(1) if doc else ""
+        yield name.group(1), summary.removesuffix('"""').removesuffix("'''").rstrip()
 
 
 @functools.cache
@@ -54,8 +57,7 @@ def builtin_estimators() -> dict[str, str]:
     found: dict[str, str] = {}
     for module in BUILTIN_MODULES:
         for path in _source_files(module):
-            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-            found.update(_registered(tree))
+            found.update(_registered(path.read_text(encoding="utf-8")))
     return dict(sorted(found.items()))
 
 

@@ -11,6 +11,8 @@ import sys
 import pytest
 
 HEAVY = ("numba", "scipy", "sympy", "pandas", "matplotlib", "rerun", "pyarrow", "ray")
+#: not heavy, but a quarter of a second together: the parser and ``list`` do without them too
+STARTUP = ("gymnasium", "numpy")
 
 #: runs ``delay-id ARGV...`` in this process and prints the heavy modules it imported
 PROBE = f"""
@@ -22,7 +24,7 @@ with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(sys.argv[1:])
     except SystemExit as exc:
         code = exc.code
-heavy = sorted(m for m in {HEAVY!r} if m in sys.modules)
+heavy = sorted(m for m in {HEAVY + STARTUP!r} if m in sys.modules)
 print(json.dumps({{"code": code, "heavy": heavy, "out": out.getvalue(), "err": err.getvalue()}}))
 """
 
@@ -101,12 +103,15 @@ def test_the_catalogue_is_the_registry():
     assert catalogue.builtin_estimators() == registry
 
 
-def test_gym_make_after_a_lazy_import():
+@pytest.mark.parametrize("first, second", [("gymnasium", "delay_env"), ("delay_env", "gymnasium")])
+def test_gym_make_after_a_lazy_import(first, second):
+    """The ids are registered whichever of gymnasium and delay_env is imported first."""
     proc = subprocess.run(
         [
             sys.executable,
             "-c",
-            "import gymnasium as gym, delay_env\n"
+            f"import {first}, {second}\n"
+            "import gymnasium as gym\n"
             "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
             "venv = gym.make_vec('delay_env/Example1-v0', num_envs=2)\n"
             "print(type(env.unwrapped).__name__, type(venv).__name__)",
