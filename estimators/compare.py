@@ -14,7 +14,8 @@ The table has one row per (scenario variant, estimator, parameter set, seed): se
 ``out`` gets ``results.csv``, ``results.parquet``, ``summary.md`` (median and inter-quartile
 range per estimator and scenario) and, per scenario, ``plots/<scenario>_estimates.png`` (the
 estimate against time, median and 10-90 % band over seeds, truth dashed) and
-``plots/<scenario>_errors.png`` (the normalised error against time, log scale).
+``plots/<scenario>_errors.png`` (the normalised error against time, log scale); those tables
+and plots are `estimators.report`'s, and ``delay-id compare`` is `estimators.cli.commands_compare`.
 
 Grid and setting keys
 ---------------------
