@@ -351,114 +351,190 @@ def fit_batch(
         items = list(enumerate(seeds))
     else:
         items = [(f, seed) for f in range(len(recordings)) for seed in seeds]
-    # one playback per file, for its stretches of data
-    plays = [RecordedVectorEnv(1, sc, [rec])._play for rec in recordings]
-    U = sc.action_size
-    estimates = [np.full((recordings[f].samples, U), np.nan) for f, _ in items]
-    held: list[np.ndarray | None] = [None] * len(items)
-    held_until = [0] * len(items)
-    episodes: list[list[RecordedEpisode]] = [[] for _ in items]
-    files: list[list[str]] = [[] for _ in items]
-    log_errors: list[list[str]] = [[] for _ in items]
-    bar = None
-    rounds = max(len(play.segments[0]) for play in plays)
-    for s in range(rounds):
-        # the sub-envs of round s, by the length of their stretch: each group steps together
-        groups: dict[int, list[int]] = {}
-        for n, (f, _) in enumerate(items):
-            if s < len(plays[f].segments[0]):
-                groups.setdefault(plays[f].segments[0][s].steps, []).append(n)
-        for steps, members in groups.items():
-            venv = RecordedVectorEnv(len(members), sc, [recordings[items[n][0]] for n in members])
-            play = venv._play  # (closing the env lets it go)
-            env, logger = venv, None
-            if log_dir is not None:
-                from logging_tools import VectorEpisodeLogger
-
-                logger = env = VectorEpisodeLogger(
-                    venv,
-                    log_dir,
-                    formats=tuple(log_formats),
-                    estimator=est.name,
-                    estimator_params=est.get_params(),
-                )
-            try:
-                options: dict[str, Any] = {"segment": s}
-                if guess:
-                    options["guess"] = dict(guess)
-                first = [items[n][1] for n in members] if s == 0 else None
-                obs, infos = env.reset(seed=first, options=options)
-                models = list(infos["model"])
-                if s > 0:  # over a gap the estimate is held
-                    models = [dict(m, guess=held[n].copy()) for m, n in zip(models, members)]
-                action = est.reset(models, seed=seeds[0])
-                if progress and bar is None:  # once the estimator took the model
-                    from tqdm.auto import tqdm
-
-                    total = sum(seg.steps for f, _ in items for seg in plays[f].segments[0])
-                    bar = tqdm(
-                        total=total,
-                        desc=f"fit {sc.name} / {est.name}",
-                        unit="sample",
-                        leave=False,
-                        disable=None,
-                    )
-                segs = [plays[items[n][0]].segments[0][s] for n in members]
-                for a, n in enumerate(members):
-                    if held[n] is not None:
-                        estimates[n][held_until[n] : segs[a].start] = held[n]
-                    estimates[n][segs[a].start] = action[a]
-                for k in range(1, steps + 1):
-                    obs, _, _, _, infos = env.step(action)
-                    action = est(obs)
-                    for a, n in enumerate(members):
-                        estimates[n][segs[a].start + k] = action[a]
-                    if bar is not None:
-                        bar.update(len(members))
-            finally:
-                if logger is not None:
-                    logger.close()
-            for a, n in enumerate(members):
-                held[n] = action[a].copy()
-                held_until[n] = segs[a].stop
-                episodes[n].append(play.episode(a, s))
-                if logger is not None:
-                    mine = lambda p: f"env{a}__" in Path(p).name or len(members) == 1  # noqa: E731
-                    files[n] += [str(p) for p in logger.files if mine(p)]
-                    log_errors[n] += [f.message for f in logger.failures if mine(f.path)]
-    if bar is not None:
-        bar.close()
-    results = []
-    low, high = plays[0].low, plays[0].low + 1.0 / plays[0].inv_range
-    for n, (f, seed) in enumerate(items):
-        results.append(
-            _result(
-                sc,
-                est,
-                recordings[f],
-                plays[f],
-                seed,
-                low,
-                high,
-                estimates[n],
-                episodes[n],
-                files[n],
-                analyse,
-            )
-        )
-        results[-1].log_errors = log_errors[n]
+    batch = _BatchFit(sc, est, recordings, items, seeds, guess, log_dir, log_formats, progress)
+    batch.run()
+    results = batch.results(analyse)
     if plot:
-        folder = Path(log_dir) if log_dir is not None else Path.cwd()
-        for result in results:
-            stem = (
-                f"{_slug(sc.name)}__{est.name}__{_slug(Path(result.data).stem)}__seed{result.seed}"
-            )
-            path = folder / f"{stem}.png"
-            try:
-                result.files.append(str(result.plot(path)))
-            except OSError as exc:  # a full disk must not lose the fit
-                result.log_errors.append(f"cannot write {path}: {exc.strerror or exc}")
+        _write_plots(results, sc, est, Path(log_dir) if log_dir is not None else Path.cwd())
     return results
+
+
+@dataclass(eq=False)
+class _ItemRecord:
+    """What `fit_batch` keeps of one (file, seed) while it steps through the stretches."""
+
+    #: (J, U) the on-line estimate after each sample, NaN where none was made yet
+    estimates: np.ndarray
+    #: the estimate the last stretch ended with, held over the gap to the next one
+    held: np.ndarray | None = None
+    #: the grid index where the held estimate's gap starts
+    held_until: int = 0
+    episodes: list[RecordedEpisode] = field(default_factory=list)
+    files: list[str] = field(default_factory=list)
+    log_errors: list[str] = field(default_factory=list)
+
+
+class _BatchFit:
+    """The stepping of `fit_batch`: round s runs the s-th stretch of every item (file, seed),
+    the items whose stretches have one length together (one vector env, one estimator)."""
+
+    def __init__(self, sc, est, recordings, items, seeds, guess, log_dir, log_formats, progress):
+        self.sc = sc
+        self.est = est
+        self.recordings = recordings
+        self.items = items  # (file index, seed) of each fit
+        self.seeds = seeds
+        self.guess = guess
+        self.log_dir = log_dir
+        self.log_formats = log_formats
+        self.progress = progress
+        # one playback per file, for its stretches of data
+        self.plays = [RecordedVectorEnv(1, sc, [rec])._play for rec in recordings]
+        U = sc.action_size
+        self.records = [_ItemRecord(np.full((recordings[f].samples, U), np.nan)) for f, _ in items]
+        self.bar = None
+
+    def run(self) -> None:
+        """Step every round's groups through their stretches."""
+        rounds = max(len(play.segments[0]) for play in self.plays)
+        for s in range(rounds):
+            for steps, members in self._groups(s).items():
+                self._run_group(s, steps, members)
+        if self.bar is not None:
+            self.bar.close()
+
+    def _segments(self, n: int):
+        return self.plays[self.items[n][0]].segments[0]
+
+    def _groups(self, s: int) -> dict[int, list[int]]:
+        """The items of round s by the length of their stretch: each group steps together."""
+        groups: dict[int, list[int]] = {}
+        for n in range(len(self.items)):
+            if s < len(self._segments(n)):
+                groups.setdefault(self._segments(n)[s].steps, []).append(n)
+        return groups
+
+    def _run_group(self, s: int, steps: int, members: list[int]) -> None:
+        """Step one group's s-th stretches, `steps` samples each, recording the estimates."""
+        venv = RecordedVectorEnv(
+            len(members), self.sc, [self.recordings[self.items[n][0]] for n in members]
+        )
+        play = venv._play  # (closing the env lets it go)
+        env, logger = venv, None
+        if self.log_dir is not None:
+            from logging_tools import VectorEpisodeLogger
+
+            logger = env = VectorEpisodeLogger(
+                venv,
+                self.log_dir,
+                formats=tuple(self.log_formats),
+                estimator=self.est.name,
+                estimator_params=self.est.get_params(),
+            )
+        try:
+            action = self._reset(env, s, members)
+            segs = [self._segments(n)[s] for n in members]
+            for a, n in enumerate(members):
+                record = self.records[n]
+                if record.held is not None:
+                    record.estimates[record.held_until : segs[a].start] = record.held
+                record.estimates[segs[a].start] = action[a]
+            for k in range(1, steps + 1):
+                obs, _, _, _, infos = env.step(action)
+                action = self.est(obs)
+                for a, n in enumerate(members):
+                    self.records[n].estimates[segs[a].start + k] = action[a]
+                if self.bar is not None:
+                    self.bar.update(len(members))
+        finally:
+            if logger is not None:
+                logger.close()
+        self._end_stretch(s, play, logger, members, segs, action)
+
+    def _reset(self, env, s: int, members: list[int]) -> np.ndarray:
+        """Reset env to the stretches of round s and the estimator to their models: the first
+        round draws its guesses from the items' seeds, later ones start from the held
+        estimate."""
+        options: dict[str, Any] = {"segment": s}
+        if self.guess:
+            options["guess"] = dict(self.guess)
+        first = [self.items[n][1] for n in members] if s == 0 else None
+        obs, infos = env.reset(seed=first, options=options)
+        models = list(infos["model"])
+        if s > 0:  # over a gap the estimate is held
+            models = [
+                dict(m, guess=self.records[n].held.copy())
+                for m, n in zip(models, members, strict=True)
+            ]
+        action = self.est.reset(models, seed=self.seeds[0])
+        if self.progress and self.bar is None:  # once the estimator took the model
+            from tqdm.auto import tqdm
+
+            total = sum(seg.steps for n in range(len(self.items)) for seg in self._segments(n))
+            self.bar = tqdm(
+                total=total,
+                desc=f"fit {self.sc.name} / {self.est.name}",
+                unit="sample",
+                leave=False,
+                disable=None,
+            )
+        return action
+
+    def _end_stretch(self, s, play, logger, members, segs, action) -> None:
+        """Hold each member's last estimate and keep its episode and log files."""
+        alone = len(members) == 1
+        for a, n in enumerate(members):
+            record = self.records[n]
+            record.held = action[a].copy()
+            record.held_until = segs[a].stop
+            record.episodes.append(play.episode(a, s))
+            if logger is not None:
+                record.files += [str(p) for p in logger.files if _logged_for(p, a, alone)]
+                record.log_errors += [
+                    fail.message for fail in logger.failures if _logged_for(fail.path, a, alone)
+                ]
+
+    def results(self, analyse: bool) -> list[FitResult]:
+        """One `FitResult` per item, in the items' order."""
+        play0 = self.plays[0]
+        low, high = play0.low, play0.low + 1.0 / play0.inv_range
+        results = []
+        for n, (f, seed) in enumerate(self.items):
+            record = self.records[n]
+            results.append(
+                _result(
+                    self.sc,
+                    self.est,
+                    self.recordings[f],
+                    self.plays[f],
+                    seed,
+                    low,
+                    high,
+                    record.estimates,
+                    record.episodes,
+                    record.files,
+                    analyse,
+                )
+            )
+            results[-1].log_errors = record.log_errors
+        return results
+
+
+def _logged_for(path, sub_env: int, alone: bool) -> bool:
+    """Whether a log file of a group's logger belongs to its sub-env `sub_env` (the only one
+    when `alone`)."""
+    return f"env{sub_env}__" in Path(path).name or alone
+
+
+def _write_plots(results: list[FitResult], sc, est, folder: Path) -> None:
+    """Each result's plot into `folder`; a file that cannot be written is a log error."""
+    for result in results:
+        stem = f"{_slug(sc.name)}__{est.name}__{_slug(Path(result.data).stem)}__seed{result.seed}"
+        path = folder / f"{stem}.png"
+        try:
+            result.files.append(str(result.plot(path)))
+        except OSError as exc:  # a full disk must not lose the fit
+            result.log_errors.append(f"cannot write {path}: {exc.strerror or exc}")
 
 
 def _result(sc, est, rec, play, seed, low, high, series, episodes, files, analyse) -> FitResult:
@@ -480,7 +556,7 @@ def _result(sc, est, rec, play, seed, low, high, series, episodes, files, analys
     truth = episodes[-1].truth[-1] if episodes[-1].truth is not None else None
     gaps = [
         (float(times[a.stop - 1]), float(times[b.window]))
-        for a, b in zip(segments[:-1], segments[1:])
+        for a, b in zip(segments[:-1], segments[1:], strict=True)
     ]
     return FitResult(
         data=rec.source,

@@ -124,36 +124,13 @@ def run_batch(
     est = make(estimator, **(params or {})) if isinstance(estimator, str) else estimator
     seeds = list(range(seeds)) if isinstance(seeds, (int, np.integer)) else [int(s) for s in seeds]
     N = len(seeds)
-    U, n, S = sc.action_size, sc.states, sc.n_steps
-    require_memory(
-        8.0 * S * N * (3 * U + n + 1),
-        f"the record of {S:.3g} steps x {N} seed{'s' if N != 1 else ''} "
-        f"({sc.duration:g} s at dt = {sc.dt:g} s)",
-        sc.origin,
-        "duration and dt",
-    )
+    S = sc.n_steps
+    _require_record_memory(sc, N)
     venv = DelayIdVectorEnv(N, sc, method=method)
-    files: list[str] = []
     logger = None
     if log_dir is not None:
-        from logging_tools import VectorEpisodeLogger
-
-        logger = venv = VectorEpisodeLogger(
-            venv,
-            log_dir,
-            formats=tuple(log_formats),
-            estimator=est.name,
-            estimator_params=est.get_params(),
-        )
-    S = sc.n_steps
-    U, n = sc.action_size, sc.states
-    times = np.empty(S)
-    estimates = np.empty((S, N, U))
-    truths = np.empty((S, N, U))
-    residuals = np.empty((S, N, n))
-    rewards = np.empty((S, N))
-    diverged = np.zeros(N, dtype=bool)
-    alive = np.ones(N, dtype=bool)
+        logger = venv = _episode_logger(venv, log_dir, log_formats, est)
+    record = _Record.empty(S, N, sc.action_size, sc.states)
     obs, infos = venv.reset(seed=seeds, options={"guess": guess} if guess else None)
     clock = _time.perf_counter
     t0 = clock()
@@ -164,6 +141,77 @@ def run_batch(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=S, desc=f"{sc.name} / {est.name}", unit="step", leave=False)
+    spent = _run_episodes(venv, est, obs, action, sc.dt, record, bar, spent)
+    if bar is not None:
+        bar.close()
+    files, log_errors = _close_logger(logger)
+    space = action_space_for(sc)
+    return EpisodeBatch(
+        scenario=sc,
+        estimator=est.name,
+        params=est.get_params(),
+        seeds=seeds,
+        unknowns=sc.unknown_names,
+        low=space.low.copy(),
+        high=space.high.copy(),
+        times=record.times,
+        estimates=record.estimates,
+        truths=record.truths,
+        residuals=record.residuals,
+        rewards=record.rewards,
+        diverged=record.diverged,
+        estimator_seconds=spent,
+        files=files,
+        log_errors=log_errors,
+    )
+
+
+@dataclass(eq=False)
+class _Record:
+    """The arrays `run_batch` fills step by step (shapes as `EpisodeBatch`)."""
+
+    times: np.ndarray
+    estimates: np.ndarray
+    truths: np.ndarray
+    residuals: np.ndarray
+    rewards: np.ndarray
+    diverged: np.ndarray
+
+    @classmethod
+    def empty(cls, S: int, N: int, U: int, n: int) -> _Record:
+        return cls(
+            times=np.empty(S),
+            estimates=np.empty((S, N, U)),
+            truths=np.empty((S, N, U)),
+            residuals=np.empty((S, N, n)),
+            rewards=np.empty((S, N)),
+            diverged=np.zeros(N, dtype=bool),
+        )
+
+    def store(self, k: int, dt: float, action, infos, rewards) -> None:
+        """Step k: the estimate made from the observation at t_k = (k + 1) dt."""
+        self.times[k] = (k + 1) * dt
+        self.estimates[k] = action
+        self.truths[k] = infos["truth"]
+        self.residuals[k] = infos["residual"]
+        self.rewards[k] = rewards
+
+    def hold_after(self, k: int, dt: float, action) -> None:
+        """Every sub-env diverged at step k: the rest of the record holds the last estimate."""
+        S = self.times.size
+        self.times[k + 1 :] = np.arange(k + 2, S + 1) * dt
+        self.estimates[k + 1 :] = action
+        self.truths[k + 1 :] = self.truths[k]
+        self.residuals[k + 1 :] = np.nan
+        self.rewards[k + 1 :] = 0.0
+
+
+def _run_episodes(venv, est, obs, action, dt: float, record: _Record, bar, spent: float) -> float:
+    """The policy loop to the end of the episode (or until every sub-env diverged), each step
+    stored in `record`. Returns `spent` plus the seconds spent in the estimator."""
+    clock = _time.perf_counter
+    S, N = record.rewards.shape
+    alive = np.ones(N, dtype=bool)
     last_action = action
     last_obs = {key: value.copy() for key, value in obs.items()}
     for k in range(S):
@@ -175,7 +223,7 @@ def run_batch(
                 key: np.where(dead.reshape(-1, *[1] * (v.ndim - 1)), last_obs[key], v)
                 for key, v in obs.items()
             }
-            diverged |= terminated
+            record.diverged |= terminated
             alive &= ~terminated
         last_obs = obs
         t0 = clock()
@@ -183,43 +231,45 @@ def run_batch(
         spent += clock() - t0
         action = np.where(alive[:, None], action, last_action)
         last_action = action
-        times[k] = (k + 1) * sc.dt
-        estimates[k] = action
-        truths[k] = infos["truth"]
-        residuals[k] = infos["residual"]
-        rewards[k] = np.where(alive | terminated, reward, 0.0)
+        record.store(k, dt, action, infos, np.where(alive | terminated, reward, 0.0))
         if bar is not None:
             bar.update(1)
         if not alive.any():
-            times[k + 1 :] = np.arange(k + 2, S + 1) * sc.dt
-            estimates[k + 1 :] = action
-            truths[k + 1 :] = truths[k]
-            residuals[k + 1 :] = np.nan
-            rewards[k + 1 :] = 0.0
+            record.hold_after(k, dt, action)
             break
-    if bar is not None:
-        bar.close()
-    log_errors: list[str] = []
-    if logger is not None:
-        logger.close()
-        files = [str(f) for f in getattr(logger, "files", [])]
-        log_errors = [f.message for f in getattr(logger, "failures", [])]
-    space = action_space_for(sc)
-    return EpisodeBatch(
-        scenario=sc,
-        estimator=est.name,
-        params=est.get_params(),
-        seeds=seeds,
-        unknowns=sc.unknown_names,
-        low=space.low.copy(),
-        high=space.high.copy(),
-        times=times,
-        estimates=estimates,
-        truths=truths,
-        residuals=residuals,
-        rewards=rewards,
-        diverged=diverged,
-        estimator_seconds=spent,
-        files=files,
-        log_errors=log_errors,
+    return spent
+
+
+def _require_record_memory(sc: Scenario, N: int) -> None:
+    """Raise before the record of N episodes is allocated when it does not fit in memory."""
+    U, n, S = sc.action_size, sc.states, sc.n_steps
+    require_memory(
+        8.0 * S * N * (3 * U + n + 1),
+        f"the record of {S:.3g} steps x {N} seed{'s' if N != 1 else ''} "
+        f"({sc.duration:g} s at dt = {sc.dt:g} s)",
+        sc.origin,
+        "duration and dt",
     )
+
+
+def _episode_logger(venv, log_dir, log_formats: Sequence[str], est: Estimator):
+    """`venv` wrapped in a logger writing one file per episode and format into `log_dir`."""
+    from logging_tools import VectorEpisodeLogger
+
+    return VectorEpisodeLogger(
+        venv,
+        log_dir,
+        formats=tuple(log_formats),
+        estimator=est.name,
+        estimator_params=est.get_params(),
+    )
+
+
+def _close_logger(logger) -> tuple[list[str], list[str]]:
+    """Close the logger (None: there is none): (the files written, one line per failure)."""
+    if logger is None:
+        return [], []
+    logger.close()
+    files = [str(f) for f in getattr(logger, "files", [])]
+    log_errors = [f.message for f in getattr(logger, "failures", [])]
+    return files, log_errors
