@@ -207,8 +207,8 @@ def main() -> None:
         )
     print(
         f"\nMCAP bytes per step: {sizes.get('chunks', 0) / logged_steps:.1f} in zstd chunks, "
-        f"{sizes.get('indexes', 0) / logged_steps:.1f} in message indexes (16 bytes per message), the "
-        "rest metadata and summary."
+        f"{sizes.get('indexes', 0) / logged_steps:.1f} in message indexes (16 bytes per "
+        "message), the rest metadata and summary."
     )
     print(
         "Ratios are per round (each episode over the unlogged episode of the same round), then the "
