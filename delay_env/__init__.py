@@ -16,14 +16,11 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import sys
-import types
+
+from .registration import ENV_IDS, RECORDED_ENV_ID, register_envs
 
 #: public name -> the module that defines it (imported on first use: PEP 562)
 _LAZY = {
-    "ENV_IDS": ".registration",
-    "RECORDED_ENV_ID": ".registration",
-    "register_envs": ".registration",
     "DataError": ".data_files",
     "DelayIdEnv": ".env",
     "DelayIdVectorEnv": ".vector_env",
@@ -42,58 +39,13 @@ _LAZY = {
     "simulate": ".plant",
 }
 
-__all__ = list(_LAZY)
+__all__ = [*_LAZY, "ENV_IDS", "RECORDED_ENV_ID", "register_envs"]
 
 __version__ = "0.1.0"
 
 
-class _RegisterAfterGymnasium:
-    """A one-shot import hook: when gymnasium is imported (after this package), register the
-    environments as soon as it is, so ``import delay_env`` costs no gymnasium (nor numpy)."""
-
-    def find_spec(self, name, path=None, target=None):
-        if name != "gymnasium":
-            return None
-        sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)  # the real one (this hook is gone)
-        if spec is not None and spec.loader is not None:
-            exec_gymnasium = spec.loader.exec_module
-
-            def exec_module(module):
-                exec_gymnasium(module)
-                registration = sys.modules.get(f"{__name__}.registration")
-                if registration is None or hasattr(registration, "register_envs"):
-                    _register_envs()
-                # else registration.py is importing gymnasium: `_Package` registers when done
-
-            spec.loader.exec_module = exec_module  # this spec's own loader object
-        return spec
-
-
-class _Package(types.ModuleType):
-    """The package's module: registers the environments when ``delay_env.registration`` has
-    been imported first (the import system binds a submodule on its package when it is done)."""
-
-    def __setattr__(self, name: str, value) -> None:
-        super().__setattr__(name, value)
-        if name == "registration" and "gymnasium" in sys.modules:
-            value.register_envs()
-
-
-def _register_envs() -> None:
-    from .registration import register_envs
-
-    register_envs()
-
-
-sys.modules[__name__].__class__ = _Package
-
-# The ids resolve without importing the environments (their entry points are "module:name"):
-# registered now when gymnasium is there, else the moment it is imported.
-if "gymnasium" in sys.modules:
-    _register_envs()
-elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
-    sys.meta_path.insert(0, _RegisterAfterGymnasium())
+# the ids resolve without importing the environments (their entry points are "module:name")
+register_envs()
 
 
 def __getattr__(name: str):

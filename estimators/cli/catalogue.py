@@ -1,10 +1,12 @@
-"""The built-in estimators' names and summaries, read from their source files.
+"""The built-in estimators and scenarios, read from their files without importing them.
 
 Importing an estimator module compiles nothing but does import numba (its kernels are
 decorated at import), which costs a second or more: ``delay-id --help`` and ``delay-id list``
 read the names and first docstring lines from the source text instead. The registry
 (`estimators.base.available`) stays the authority: ``tests/estimators/test_cli_startup.py``
-checks that both agree.
+checks that both agree. The built-in scenarios are read from the TOML files `delay_env` ships
+(`delay_env.list_builtin_scenarios` is the authority; importing `delay_env` imports gymnasium
+and numpy, a quarter of a second), also checked there.
 """
 
 from __future__ import annotations
@@ -12,9 +14,10 @@ from __future__ import annotations
 import functools
 import importlib.util
 import re
+import tomllib
 from pathlib import Path
 
-__all__ = ["builtin_estimators", "estimator_names"]
+__all__ = ["builtin_estimators", "builtin_scenarios", "estimator_names"]
 
 #: the modules whose ``@register`` classes are the built-in estimators (as `estimators.base`)
 BUILTIN_MODULES = ("estimators.sliding_mode", "estimators.baselines")
@@ -64,3 +67,20 @@ def builtin_estimators() -> dict[str, str]:
 def estimator_names() -> list[str]:
     """The built-in estimators' names, sorted (as `estimators.available` lists them)."""
     return list(builtin_estimators())
+
+
+@functools.cache
+def builtin_scenarios() -> dict[str, tuple[tuple[str, ...], str]]:
+    """Name -> (unknowns in file order, description) of every scenario shipped with `delay_env`,
+    sorted by name: the files of its ``scenarios`` folder, found without importing it."""
+    spec = importlib.util.find_spec("delay_env")
+    if spec is None or not spec.submodule_search_locations:
+        return {}
+    folder = Path(next(iter(spec.submodule_search_locations))) / "scenarios"
+    found = {}
+    for path in sorted(folder.glob("*.toml")):
+        with path.open("rb") as stream:
+            data = tomllib.load(stream)
+        unknowns = tuple(data.get("unknown", {}))
+        found[path.stem] = (unknowns, str(data.get("description", "")))
+    return found

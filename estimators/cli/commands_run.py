@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .assignments import parse_assignments, parse_columns
-from .catalogue import builtin_estimators, estimator_names
+from .catalogue import builtin_estimators, builtin_scenarios, estimator_names
 from .usage import UsageError, seed_value
 
 __all__ = ["add_run_parsers", "check_estimator_params", "check_guesses", "run_one"]
@@ -235,13 +235,10 @@ def cmd_demo(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from delay_env.scenario import list_builtin_scenarios, load_scenario
-
     print("Built-in scenarios:")
-    for name in list_builtin_scenarios():
-        sc = load_scenario(name)
-        first = " ".join(sc.description.split())[:90]
-        print(f"  {name:<12} unknowns {', '.join(sc.unknown_names):<12} {first}")
+    for name, (unknowns, description) in builtin_scenarios().items():
+        first = " ".join(description.split())[:90]
+        print(f"  {name:<12} unknowns {', '.join(unknowns):<12} {first}")
     print("\nEstimators:")
     for name, summary in builtin_estimators().items():
         print(f"  {name:<20} {summary}")

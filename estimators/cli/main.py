@@ -48,12 +48,13 @@ def _one_line_warnings() -> None:
     """Show a scenario's warnings as one line on stderr, like the errors."""
     import warnings
 
-    from delay_env.scenario import ScenarioWarning
-
     default = warnings.showwarning
 
     def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, ScenarioWarning):
+        # a ScenarioWarning's module is loaded once one is raised; not before (delay_env
+        # imports gymnasium, which `--help` and `list` do without)
+        errors = sys.modules.get("delay_env.scenario_errors")
+        if errors is not None and issubclass(category, errors.ScenarioWarning):
             print(f"warning: {message}", file=sys.stderr)
         else:
             default(message, category, filename, lineno, file, line)

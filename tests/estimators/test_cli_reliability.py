@@ -228,3 +228,23 @@ def test_a_write_error_in_fit_and_compare_keeps_the_results(tmp_path, capsys, mo
     assert code == 1
     assert "algorithm_a" in out and (tmp_path / "cmp" / "results.csv").is_file()
     assert "cannot write" in err and ".mcap" in err
+
+
+def test_a_scenario_warning_is_one_line_on_stderr(capsys, tmp_path):
+    """`delay-id` shows a ScenarioWarning as one ``warning:`` line, not Python's two-line form
+    (the command imports delay_env only once it runs, after the display is set up)."""
+    import warnings
+
+    text = (
+        'name = "short"\ndt = 0.01\nduration = 1.0\n[params]\nh = 0.0005\n'
+        '[[terms]]\ndelay = 0.0\nA = [[-1.0]]\n[[terms]]\ndelay = "h"\nA = [[0.5]]\n'
+        "[unknown]\nh = { min = 0.0, max = 2.0 }\n"
+    )
+    path = tmp_path / "short.toml"
+    path.write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        code, _, err = _run(capsys, "check", path, "--json")
+    assert code == 0
+    shown = [line for line in err.splitlines() if "shorter than dt" in line]
+    assert len(shown) == 1 and shown[0].startswith("warning: ") and "params.h" in shown[0]

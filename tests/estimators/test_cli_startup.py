@@ -103,6 +103,17 @@ def test_the_catalogue_is_the_registry():
     assert catalogue.builtin_estimators() == registry
 
 
+def test_the_scenario_catalogue_is_the_loader_s():
+    from delay_env import list_builtin_scenarios, load_scenario
+    from estimators.cli import catalogue
+
+    loaded = {}
+    for name in list_builtin_scenarios():
+        scenario = load_scenario(name)
+        loaded[name] = (scenario.unknown_names, scenario.description)
+    assert catalogue.builtin_scenarios() == loaded
+
+
 @pytest.mark.parametrize("first, second", [("gymnasium", "delay_env"), ("delay_env", "gymnasium")])
 def test_gym_make_after_a_lazy_import(first, second):
     """The ids are registered whichever of gymnasium and delay_env is imported first."""
