@@ -83,7 +83,7 @@ def run(env, actions, seed):
 
 def assert_traces_equal(a, b):
     assert len(a) == len(b)
-    for (oa, ra, da, ia, ga), (ob, rb, db, ib, gb) in zip(a, b):
+    for (oa, ra, da, ia, ga), (ob, rb, db, ib, gb) in zip(a, b, strict=True):
         assert oa.keys() == ob.keys()
         for key in oa:
             assert np.array_equal(oa[key], ob[key], equal_nan=True), key
@@ -450,10 +450,10 @@ def test_return_is_minus_the_integral_of_the_normalised_error():
     assert len(held) == 500
     assert total == pytest.approx(-iae_from_info, rel=1e-12)
     exact = 0.0
-    for a, t0 in zip(held, t0s):
-        e_h = quad(lambda t: abs(a[0] - 1.0 - 0.2 * math.sin(0.5 * t)), t0, t0 + dt, epsabs=1e-14)[
-            0
-        ]
+    for a, t0 in zip(held, t0s, strict=True):
+        e_h = quad(
+            lambda t, a=a: abs(a[0] - 1.0 - 0.2 * math.sin(0.5 * t)), t0, t0 + dt, epsabs=1e-14
+        )[0]
         exact += 0.5 * (e_h / 2.0 + dt * abs(a[1] + 0.5) / 4.0)
     bound = 5.0 * dt * 0.1 / (2 * 2.0) / 2  # only h varies; mean over two unknowns
     assert abs(total + exact) <= bound * 1.01

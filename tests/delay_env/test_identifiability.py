@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from strategies import valid_scenario_dicts  # this folder's (pytest puts it on sys.path)
 
 from delay_env import load_scenario, simulate
 from delay_env.identifiability import (
@@ -22,11 +23,6 @@ from delay_env.identifiability import (
     sensitivity_gram,
     weak_controllability,
 )
-
-try:
-    from .strategies import valid_scenario_dicts
-except ImportError:  # rootdir-relative imports (pytest's default "prepend" mode)
-    from strategies import valid_scenario_dicts
 
 
 def scalar_plant(

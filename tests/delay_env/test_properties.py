@@ -14,14 +14,10 @@ import copy
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from strategies import valid_scenario_dicts  # this folder's (pytest puts it on sys.path)
 
 from delay_env import DelayIdEnv, DelayIdVectorEnv, load_scenario
 from logging_tools.buffers import shared_base_offsets
-
-try:
-    from .strategies import valid_scenario_dicts
-except ImportError:  # rootdir-relative imports (pytest's default "prepend" mode)
-    from strategies import valid_scenario_dicts
 
 #: steps per example: "a few hundred" (episodes are at most 3 s, so often all of it)
 MAX_STEPS = 300
@@ -85,7 +81,7 @@ def test_same_seed_same_episode_and_batch_equals_singles(d, seed):
         return out
 
     first, again, second = single(0, seed), single(0, seed), single(1, seed + 1)
-    for a, b in zip(first, again):
+    for a, b in zip(first, again, strict=True):
         assert all(np.array_equal(a[k], b[k]) for k in a)
     venv = DelayIdVectorEnv(2, d)
     obs, _ = venv.reset(seed=seed)
