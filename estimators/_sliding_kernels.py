@@ -567,6 +567,54 @@ def _law_buffers(n, U, n_params, samples, spacing):
     return scratch, stacked
 
 
+@_hot
+def _update_sub_envs(
+    x_obs,
+    xd_obs,
+    kstep,
+    work_row,
+    sig_row,
+    model,
+    estimates,
+    gains,
+    stepping,
+    smoothing,
+    differentiator,
+    scratch,
+    stacked,
+):
+    """The loop of `sliding_mode_update` over the sub-envs (its arguments grouped as there).
+    Compiled without reference counting: the law steps inlined here take their arrays out of
+    the tuples for free."""
+    hist, _, pi, pf, dt, wflat, _ = model
+    law = stepping[0]
+    q, coef_d, coef_s, edge_d, edge_s, fit = differentiator
+    N, n = x_obs.shape
+    M = _dim(pi, core.D_M)
+    for i in range(N):
+        k = kstep[i] + 1
+        kstep[i] = k
+        xo = i * work_row  # the observation x, x' at work[xo:], work[xo + n:]
+        # then sub-env i's input and the scratch of the residual evaluations at work[xo + 2n:]
+        at = (xo, i * sig_row, xo + 2 * n)
+        _push_observation(x_obs, xd_obs, i, k, hist, wflat, xo, pi, pf)
+        if q > 0:
+            if k < 2 * q:
+                continue  # the centred fit needs x_0 ... x_2q: hold the estimate
+            # (31): x and x' known at t - tau, tau = q dt; the switching function is evaluated
+            # there (the shifted system of the paper's footnote 5): no lag, so no delay bias
+            centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, fit)
+        if law == LAW_B:
+            # (45)-(49): each equation j with its own copies h_ij of the delays
+            _algorithm_b_update(
+                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch
+            )
+        else:
+            _algorithm_a_c_update(
+                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch, stacked
+            )
+
+
 @_jit
 def sliding_mode_update(
     x_obs,
@@ -632,38 +680,30 @@ def sliding_mode_update(
     N, n = x_obs.shape
     U = theta.shape[1]
     scratch, stacked = _law_buffers(n, U, _dim(pi, core.D_P_), samples, spacing)
-    # flat buffers and offsets: no array views (and their reference counting) per sub-env;
-    # the tuples group the arguments of the law steps (free in compiled code)
+    # flat buffers and offsets: no array views per sub-env; the tuples group the arguments of
+    # the law steps
     wflat = work.reshape(-1)
     model = (hist, sigs.reshape(-1), pi, pf, dt, wflat, x0)
     estimates = (theta, theta.reshape(-1), theta_rows, row_cols, delta_out)
     gains = (gain, auto, gscale, decay)
     stepping = (law, disc, eps, low, high)
     smoothing = (alpha, ebar, gbar)
-    M = _dim(pi, core.D_M)
-    fit = np.empty(2 * (q + 1) * n)
-    for i in range(N):
-        k = kstep[i] + 1
-        kstep[i] = k
-        xo = i * work.shape[1]  # the observation x, x' at work[xo:], work[xo + n:]
-        # then the scratch of the residual evaluations at work[xo + 2n:]; sub-env i's input
-        at = (xo, i * sigs.shape[1], xo + 2 * n)
-        _push_observation(x_obs, xd_obs, i, k, hist, wflat, xo, pi, pf)
-        if q > 0:
-            if k < 2 * q:
-                continue  # the centred fit needs x_0 ... x_2q: hold the estimate
-            # (31): x and x' known at t - tau, tau = q dt; the switching function is evaluated
-            # there (the shifted system of the paper's footnote 5): no lag, so no delay bias
-            centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, fit)
-        if law == LAW_B:
-            # (45)-(49): each equation j with its own copies h_ij of the delays
-            _algorithm_b_update(
-                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch
-            )
-        else:
-            _algorithm_a_c_update(
-                i, k, k - q, model, estimates, gains, stepping, smoothing, at, scratch, stacked
-            )
+    differentiator = (q, coef_d, coef_s, edge_d, edge_s, np.empty(2 * (q + 1) * n))
+    _update_sub_envs(
+        x_obs,
+        xd_obs,
+        kstep,
+        work.shape[1],
+        sigs.shape[1],
+        model,
+        estimates,
+        gains,
+        stepping,
+        smoothing,
+        differentiator,
+        scratch,
+        stacked,
+    )
     return -1
 
 
