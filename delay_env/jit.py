@@ -39,7 +39,10 @@ def kernel(**options: Any) -> Callable:
     jit = nb.njit(cache=True, nogil=True, **options)
 
     def decorate(fn: Callable) -> Callable:
-        return keyed_by_core_sources(typed_by_type(jit(fn)))
+        compiled = jit(fn)
+        if nb.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT=1: the plain function, for debugging
+            return compiled
+        return keyed_by_core_sources(typed_by_type(compiled))
 
     return decorate
 

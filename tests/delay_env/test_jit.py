@@ -81,3 +81,30 @@ def test_a_kernel_cache_is_keyed_by_the_core_sources():
         own, digest = dispatcher._cache._cache_file._source_stamp
         assert digest == core_sources_digest()
         assert own != digest
+
+
+def test_the_kernels_run_as_plain_python_under_numba_disable_jit():
+    """``NUMBA_DISABLE_JIT=1`` (the README's way to debug the core) runs an env and an estimator
+    as plain Python: the same observations as the compiled kernels, to rounding."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import json, gymnasium as gym, delay_env, estimators\n"
+        "env = gym.make('delay_env/Example1-v0'); obs, info = env.reset(seed=0)\n"
+        "est = estimators.make('algorithm_a'); a = est.reset(info['model'])\n"
+        "for _ in range(50):\n"
+        "    obs, *_ = env.step(a); a = est(obs)\n"
+        "print(json.dumps([float(obs['x'][0]), float(a[0])]))\n"
+    )
+    runs = []
+    for disable in ("1", "0"):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": disable}
+        proc = subprocess.run(
+            [sys.executable, "-c", script], capture_output=True, text=True, timeout=600, env=env
+        )
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout))
+    assert runs[0] == pytest.approx(runs[1], rel=1e-12, abs=1e-14)
