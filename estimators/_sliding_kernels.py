@@ -34,6 +34,7 @@ from delay_env.core import (
 from delay_env.jit import kernel
 
 _jit = kernel()
+_jit_inline = kernel(inline="always")
 # no reference counting in the per-sub-env helpers (see `delay_env.core`)
 _hot = kernel(_nrt=False)
 # the per-sub-env steps of `sliding_mode_update`, inlined into its loop over the batch
@@ -291,7 +292,7 @@ def centred_derivative(hist, i, k, q, coef_d, coef_s, edge_d, edge_s, n, M, dt, 
     return first
 
 
-@_hot
+@_hot_inline
 def _first_nonfinite(x_obs, xd_obs):
     """The first sub-env whose observed x or x' is not finite, or -1."""
     for i in range(x_obs.shape[0]):
@@ -538,7 +539,7 @@ def _algorithm_a_c_update(
     _project_step(theta, i, step, low, high)
 
 
-@_jit
+@_jit_inline
 def _law_buffers(n, U, n_params, samples, spacing):
     """The scratch of `sliding_mode_update`: the per-equation buffers (Algorithm B's, and
     those of each sample of the stacked switching function), then the stacked ones, after
