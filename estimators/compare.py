@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from delay_env.scenario_parser import TOP_KEYS
+
 from .base import Estimator, NotApplicable, estimator_class
 from .report import canonical_json, slug, write_outputs
 
@@ -55,24 +57,9 @@ __all__ = [
     "TIMING_COLUMNS",
 ]
 
-#: first components of a key that make it a scenario override
-SCENARIO_KEYS = frozenset(
-    {
-        "dt",
-        "duration",
-        "states",
-        "inputs",
-        "description",
-        "params",
-        "terms",
-        "kernels",
-        "forcing",
-        "input",
-        "initial",
-        "measurement",
-        "unknown",
-    }
-)
+#: first components of a key that make it a scenario override: the scenario file's top-level
+#: keys but its name and its data
+SCENARIO_KEYS = frozenset(TOP_KEYS) - {"name", "data"}
 
 #: the integrators of the env
 METHODS = ("rk4", "euler")
