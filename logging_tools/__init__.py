@@ -30,11 +30,11 @@ import importlib.util
 #: public name -> the module that defines it (imported on first use: PEP 562)
 _LAZY = {
     "Episode": ".episode",
-    "EpisodeLogger": ".wrappers",
+    "EpisodeLogger": ".episode_logger",
     "LogFailure": ".failures",
     "LoggingError": ".errors",
     "NotALogFileError": ".errors",
-    "VectorEpisodeLogger": ".wrappers",
+    "VectorEpisodeLogger": ".vector_logger",
     "read_episode": ".episode",
 }
 

@@ -2,8 +2,8 @@
 
 :class:`EpisodeRecorder` claims the file names, opens one writer per format, passes every block
 of steps to each and finishes them; a writer whose file fails (a full disk, ...) is dropped and
-reported, the others go on. It knows nothing about Gymnasium; the wrappers in
-:mod:`logging_tools.wrappers` feed it.
+reported, the others go on. It knows nothing about Gymnasium; the loggers of
+:mod:`logging_tools.episode_logger` and :mod:`logging_tools.vector_logger` feed it.
 """
 
 from __future__ import annotations
