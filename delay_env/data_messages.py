@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from typing import Any
 
+from .errors import SourceError, one_line
 
-class DataError(ValueError):
+
+class DataError(SourceError):
     """A data file that cannot be used, with a one-line message ``source: where: reason``.
 
     Parameters
@@ -19,19 +20,6 @@ class DataError(ValueError):
     reason : str
         What is wrong.
     """
-
-    def __init__(self, source: str, where: str, reason: str) -> None:
-        self.source = one_line(source)
-        self.where = one_line(where)
-        self.reason = one_line(reason)
-        super().__init__(": ".join(part for part in (self.source, self.where, self.reason) if part))
-
-    def __reduce__(self):
-        return type(self), (self.source, self.where, self.reason)
-
-
-def one_line(text: Any) -> str:
-    return re.sub(r"[\r\n]+", " ", str(text))
 
 
 def quote_cell(cell: Any, limit: int = 40) -> str:
