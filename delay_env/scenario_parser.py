@@ -13,6 +13,8 @@ import warnings
 from collections.abc import Mapping
 from typing import Any
 
+from .expressions import ExpressionError, is_reserved, lookups, to_text
+from .nonlinear import delay_problem, nonlinear_model
 from .scenario_errors import ScenarioWarning
 from .scenario_types import (
     DataSpec,
@@ -53,6 +55,7 @@ TOP_KEYS = (
     "params",
     "terms",
     "kernels",
+    "rhs",
     "forcing",
     "input",
     "initial",
@@ -136,11 +139,16 @@ class ScenarioParser(ValueReader):
             self.kernel(item, f"kernels[{i}]")
             for i, item in enumerate(self.tables(top.get("kernels", []), "kernels"))
         )
+        rhs = self.rhs_texts(top["rhs"]) if "rhs" in top else ()
         if self.n is None:
-            self.fail("states", "cannot infer the number of states (no A or B matrix): give states")
+            self.fail(
+                "states",
+                "cannot infer the number of states (no A or B matrix, no rhs): give states",
+            )
         if self.p is None:
             self.p = 0
         n, p = self.n, self.p
+        model = self.nonlinear(rhs, n, p) if rhs else None
         for pname, use in self.delay_uses.items():
             self.check_delay_param(self.params[pname], use)
 
@@ -151,7 +159,7 @@ class ScenarioParser(ValueReader):
         unknowns = self.unknowns(top.get("unknown", {}), kernels)
         data_spec = self.data(top["data"]) if "data" in top else None
         self.warn_short_delays(terms)
-        return Scenario(
+        scenario = Scenario(
             name=name,
             dt=dt,
             duration=duration,
@@ -169,7 +177,63 @@ class ScenarioParser(ValueReader):
             data=data_spec,
             source=text,
             origin=self.source,
+            rhs=rhs,
         )
+        if model is not None:
+            self.check_nonlinear_delays(scenario, model)
+        return scenario
+
+    # -- the nonlinear right-hand side (model (23)) ------------------------------------------
+
+    def rhs_texts(self, value: Any) -> tuple[str, ...]:
+        """``rhs``: a list of expression strings, one per state (fixes n when still open)."""
+        items = self.array(value, "rhs", "a list of expression strings, one per state")
+        texts = tuple(self.string(item, f"rhs[{j}]") for j, item in enumerate(items))
+        if not texts:
+            self.fail("rhs", "is empty (expected one expression per state)")
+        if self.n is None:
+            self.n, self.n_from = len(texts), "rhs"
+        elif len(texts) != self.n:
+            self.fail(
+                "rhs",
+                f"has {len(texts)} expressions, expected {self.n} (one per state, {self.n_from})",
+            )
+        return texts
+
+    def nonlinear(self, texts: tuple[str, ...], n: int, p: int):
+        """The parsed ``rhs``; its delays that are a parameter are checked as delays."""
+        for pname in self.params:
+            if is_reserved(pname):
+                self.fail(
+                    join_key("params", pname),
+                    "is a reserved name in rhs expressions (t, x0, x1 ..., u0 ..., and the "
+                    "function names); rename the parameter",
+                )
+        try:
+            model = nonlinear_model(texts, n, p, tuple(self.params))
+        except ExpressionError as exc:
+            error = exc
+        else:
+            error = None
+        if error is not None:
+            self.fail(f"rhs[{error.index}]", str(error))
+        self.used.update(model.params)
+        for j, tree in enumerate(model.trees):
+            for _, _, delay in lookups(tree):
+                if delay[0] == "param":
+                    self.delay_uses.setdefault(delay[1], f"rhs[{j}]")
+        return model
+
+    def check_nonlinear_delays(self, scenario: Scenario, model) -> None:
+        """Refuse a delay expression of the ``rhs`` that goes negative or changes too fast."""
+        for j, tree in enumerate(model.trees):
+            for lookup in lookups(tree):
+                problem = delay_problem(scenario, lookup[2])
+                if problem:
+                    shown_lookup = to_text(("delayed", *lookup))
+                    self.fail(f"rhs[{j}]", f"the delay of {shown_lookup} {problem}")
+        if math.isfinite(scenario.dt):
+            self.history("rhs", scenario.h_max)
 
     def warn_short_delays(self, terms: tuple[Term, ...]) -> None:
         """Warn (`ScenarioWarning`) about a delay longer than 0 but shorter than dt: the
@@ -682,7 +746,8 @@ class ScenarioParser(ValueReader):
         if param.name not in self.used:
             self.fail(
                 where,
-                f"parameter {param.name} is used by no term or kernel, so it cannot be identified",
+                f"parameter {param.name} is used by no term, kernel or rhs, so it cannot be "
+                "identified",
             )
         if param.name in self.delay_uses:
             if low < 0:

@@ -16,6 +16,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 #: A number or the name of a parameter of ``[params]``.
 Ref = float | str
 
@@ -68,6 +70,14 @@ class Param:
         if self.kind == "table":
             return max(abs(v) for v in self.values)
         return math.nan
+
+    def value_at(self, t: float) -> float:
+        """The value at time t (NaN for an unknown)."""
+        if self.kind == "sine":
+            return self.mean + self.amplitude * math.sin(self.omega * t + self.phase)
+        if self.kind == "table":
+            return float(np.interp(t, self.t, self.values))
+        return self.value
 
     @property
     def max_value(self) -> float:
@@ -240,6 +250,8 @@ class Scenario:
     measurement: Measurement = field(default_factory=Measurement)
     unknowns: tuple[Unknown, ...] = ()
     description: str = ""
+    #: the nonlinear part of the right-hand side, one expression per state (model (23))
+    rhs: tuple[str, ...] = ()
     #: the recorded samples a model is fitted to (``[data]``), or None
     data: DataSpec | None = None
     #: the file's text (empty when built from a dict); kept for logs
@@ -295,9 +307,21 @@ class Scenario:
         """Whether this is a model to fit to data only (see `missing_for_simulation`)."""
         return bool(self.missing_for_simulation)
 
+    @property
+    def nonlinear(self):
+        """The parsed `rhs` (`delay_env.nonlinear.NonlinearModel`), None without one."""
+        if not self.rhs:
+            return None
+        from .nonlinear import nonlinear_model
+
+        return nonlinear_model(self.rhs, self.states, self.inputs, self.param_names)
+
     def delay_params(self) -> set[str]:
         """Names of the parameters used as a delay somewhere."""
-        return {d for term in self.terms for d in term.delay if isinstance(d, str)}
+        names = {d for term in self.terms for d in term.delay if isinstance(d, str)}
+        if self.rhs:
+            names |= self.nonlinear.delay_params()
+        return names
 
     def delay_bound(self, ref: Ref, *, with_unknown_bounds: bool = True) -> float:
         """The largest value a delay reference takes over the episode (an unknown's max bound
@@ -320,6 +344,11 @@ class Scenario:
                 h = max(h, self.delay_bound(d))
         for k in self.kernels:
             h = max(h, k.upper)
+        if self.rhs:
+            from .nonlinear import nonlinear_delay_bound
+
+            for lookup in self.nonlinear.lookups:
+                h = max(h, nonlinear_delay_bound(self, lookup[2]))
         if self.initial is not None and self.initial.past_t:
             h = max(h, -self.initial.past_t[0])
         return h

@@ -56,6 +56,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         out["terms"] = [_term_to_toml(term) for term in s.terms]
     if s.kernels:
         out["kernels"] = [_kernel_to_toml(k) for k in s.kernels]
+    if s.rhs:
+        out["rhs"] = list(s.rhs)
     if s.forcing is not None:
         f = s.forcing
         out["forcing"] = {"amplitude": list(f.amplitude), "omega": f.omega, "phase": f.phase}

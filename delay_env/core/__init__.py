@@ -134,6 +134,7 @@ from .layout import (
     _iseg,
     output_columns,
     output_width,
+    rhs_scratch,
     shared_sizes,
 )
 from .observe import batch_outcome, truth_values
@@ -150,7 +151,6 @@ from .rhs import (
     param_values,
     param_values_at,
     plant_rhs,
-    rhs_scratch,
     step_s_refs,
     substitute_theta,
     term_segments,

@@ -29,6 +29,7 @@ from .layout import (
     _shared_layout,
     _slot_offsets,
 )
+from .nonlinear import has_nonlinear, nonlinear_add
 from .observe import _observe, _observe_constants, truth_values
 from .residual import _observe_residual, _residual_constants, _residual_entries
 from .rhs import _affine_apply, _needs_two_sided, param_values_at, plant_rhs, step_s_refs
@@ -77,6 +78,15 @@ def _group_offsets(pi, pf, k):
         rhsr,
         rhsr + n + n * n,
         ownr,
+    )
+
+
+@_hot_inline
+def _stage_nonlinear(t, i, k, hist, sigs, sw, pi, pf, G, pvo, work, xso, out, wo, jac0):
+    """work[out:out+n] += the generated part of the right-hand side (23) at the stage state
+    work[xso:xso+n] of sub-env i, the true parameter values G[pvo:] at t."""
+    nonlinear_add(
+        t, work, xso, hist, i, k, sigs, i * sw, pi, pf, G, pvo, work, out, jac0, False, work, wo
     )
 
 
@@ -149,12 +159,49 @@ def _group_midpoint(
                 pvo,
                 ec,
             )
+            nonlinear = has_nonlinear(pi)
             for comp in range(n):
                 work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + comp]
             _affine_apply(work, fo, G, a0_mid, n, xso, k1 + n)
+            if nonlinear:
+                _stage_nonlinear(
+                    tn + 0.5 * dt,
+                    i,
+                    k,
+                    hist,
+                    sigs,
+                    sw,
+                    pi,
+                    pf,
+                    G,
+                    pvo,
+                    work,
+                    xso,
+                    k1 + n,
+                    base + wr,
+                    jac0,
+                )
             for comp in range(n):
                 work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + n + comp]
             _affine_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
+            if nonlinear:
+                _stage_nonlinear(
+                    tn + 0.5 * dt,
+                    i,
+                    k,
+                    hist,
+                    sigs,
+                    sw,
+                    pi,
+                    pf,
+                    G,
+                    pvo,
+                    work,
+                    xso,
+                    k1 + 2 * n,
+                    base + wr,
+                    jac0,
+                )
 
 
 @_hot
@@ -218,10 +265,29 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
             pvo,
             ec,
         )
+        nonlinear = has_nonlinear(pi)
         if method == 0:
             for comp in range(n):
                 work[xso + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + 2 * n + comp]
             _affine_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
+            if nonlinear:
+                _stage_nonlinear(
+                    tn + dt,
+                    i,
+                    k,
+                    hist,
+                    sigs,
+                    sw,
+                    pi,
+                    pf,
+                    G,
+                    pvo,
+                    work,
+                    xso,
+                    k1 + 3 * n,
+                    base + wr,
+                    jac0,
+                )
             for comp in range(n):
                 work[x1 + comp] = hist[bk, i, H_X, comp] + dt * _SIXTH * (
                     work[k1 + comp]
@@ -233,6 +299,24 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
             for comp in range(n):
                 work[x1 + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + comp]
         _affine_apply(work, fo, G, a0_end, n, x1, base + dxlr)
+        if nonlinear:
+            _stage_nonlinear(
+                tn + dt,
+                i,
+                k,
+                hist,
+                sigs,
+                sw,
+                pi,
+                pf,
+                G,
+                pvo,
+                work,
+                x1,
+                base + dxlr,
+                base + wr,
+                jac0,
+            )
 
 
 @_hot

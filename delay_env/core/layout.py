@@ -5,7 +5,7 @@ a sub-env's work row and the scratch a group of sub-envs shares.
 ``pf``. ``pi[:NIS]`` holds the offsets (into ``pi``) of the int segments ``IS_*``,
 ``pi[NIS:NIS+NFS]`` the offsets (into ``pf``) of the float segments ``FS_*``::
 
-    pi = [offsets of IS_0 ... IS_17 | offsets of FS_0 ... FS_19 | IS_DIMS | IS_PKIND | ...]
+    pi = [offsets of IS_0 ... IS_18 | offsets of FS_0 ... FS_19 | IS_DIMS | IS_PKIND | ...]
     pf = [FS_SCAL | FS_PCOEF | ... | FS_INV_RANGE]
 
 so segment ``seg`` of ``pi`` starts at ``_iseg(pi, seg) == pi[seg]`` and segment ``seg`` of
@@ -41,7 +41,8 @@ IS_KTHETA = 14  # (Q,) first action column of an unknown kernel
 IS_P2COL = 15  # (P,) action column of a param, -1 when known
 IS_COLKIND = 16  # (U,) 0 param, 1 kernel point
 IS_COLREF = 17  # (U,) param index or kernel index
-NIS = 18
+IS_NL = 18  # the generated nonlinear right-hand side: NL_* slots, then kind and entry per lookup
+NIS = 19
 
 # --- float segments ----------------------------------------------------------------------
 FS_SCAL = 0  # dt, tol, noise_std, divergence_bound, 1/dt, tol/dt, dt/U
@@ -86,6 +87,17 @@ NFS = 20
     D_KT,
     D_PASTW,
 ) = range(17)
+
+# slots of the IS_NL segment (`delay_env.core.nonlinear`)
+(
+    NL_ON,  # 1 when the scenario has an `rhs`
+    NL_L,  # L, its delayed values (lookups)
+    NL_P,  # P, the parameters (columns of its d f / d p scratch)
+    NL_ADDR_DELAY,  # address of the generated ``delay(l, t, pv)``
+    NL_ADDR_RHS,  # address of the generated ``rhs(t, x, y, yd, pv, f, gj, want_jac)``
+    NL_SCRATCH,  # offset of its scratch after the right-hand side's own (`rhs_scratch`)
+    NL_LOOKUPS,  # first of L kinds (0 state, 1 input), then L entries (component indices)
+) = range(7)
 
 # history fields
 H_X, H_XDL, H_XDR, H_P0, H_P1 = range(5)
@@ -221,6 +233,13 @@ def output_columns(pi):
     n = _dim(pi, D_N)
     U = _dim(pi, D_U)
     return 1 + 3 * n + 2 * _dim(pi, D_P) + U + n + U + 4
+
+
+@_hot
+def rhs_scratch(n, p, K):
+    """Floats of scratch `plant_rhs` needs after its offset (K: largest kernel breakpoints)."""
+    w = n + p
+    return 2 * w + 5 * w + max(K, 2) * w
 
 
 @_hot

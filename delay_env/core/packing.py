@@ -50,12 +50,21 @@ from .layout import (
     IS_KOFF,
     IS_KTHETA,
     IS_KWOFF,
+    IS_NL,
     IS_P2COL,
     IS_PKIND,
     IS_PTOFF,
     IS_TDIDX,
     NFS,
     NIS,
+    NL_ADDR_DELAY,
+    NL_ADDR_RHS,
+    NL_L,
+    NL_LOOKUPS,
+    NL_ON,
+    NL_P,
+    NL_SCRATCH,
+    rhs_scratch,
 )
 
 
@@ -88,6 +97,18 @@ def _entry_list(matrix, rows: int, is_b: int, param_index: dict[str, int]):
             idx = -1 if entry.param is None else param_index[entry.param]
             out.append((j, col, is_b, float(entry.coefficient), idx))
     return out
+
+
+def kernel_points(scenario: Scenario) -> int:
+    """K of `rhs_scratch`: the most breakpoints of a kernel's weight (or grid points of an
+    unknown kernel), at least 2."""
+    longest = 2
+    for ker in scenario.kernels:
+        longest = max(longest, len(ker.weight_xi))
+    for u in scenario.unknowns:
+        if u.kind == "kernel":
+            longest = max(longest, u.grid)
+    return longest
 
 
 def history_length(scenario: Scenario) -> int:
@@ -164,6 +185,7 @@ def pack_plant(
     columns = _pack_actions(scenario, param_index, ints, floats)
     _pack_signals(scenario, floats)
     _pack_scalars(scenario, divergence_bound, floats)
+    _pack_nonlinear(scenario, ints)
     dims = [
         scenario.states,
         scenario.inputs,
@@ -361,3 +383,25 @@ def _pack_scalars(scenario: Scenario, divergence_bound: float, floats: _Segments
             dt / U if U else 0.0,
         ],
     )
+
+
+def _pack_nonlinear(scenario: Scenario, ints: _Segments) -> None:
+    """The ``IS_NL`` segment: the generated right-hand side's addresses (compiled here, once
+    per structure and process) and its lookups (`delay_env.core.nonlinear`)."""
+    model = scenario.nonlinear
+    if model is None:
+        ints.set(IS_NL, [0] * NL_LOOKUPS)
+        return
+    from ..nonlinear import compile_nonlinear
+
+    compiled = compile_nonlinear(model)
+    slots = [0] * NL_LOOKUPS
+    slots[NL_ON] = 1
+    slots[NL_L] = len(model.lookups)
+    slots[NL_P] = len(scenario.params)
+    slots[NL_ADDR_DELAY] = compiled.delay_address
+    slots[NL_ADDR_RHS] = compiled.rhs_address
+    slots[NL_SCRATCH] = rhs_scratch(scenario.states, scenario.inputs, kernel_points(scenario))
+    kinds = [0 if kind == "x" else 1 for kind, _, _ in model.lookups]
+    entries = [entry for _, entry, _ in model.lookups]
+    ints.set(IS_NL, slots + kinds + entries)

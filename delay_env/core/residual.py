@@ -33,6 +33,7 @@ from .layout import (
     _row_layout,
     _slot_offsets,
 )
+from .nonlinear import has_nonlinear, nonlinear_add
 from .rhs import (
     _affine_apply,
     _kernels_rhs,
@@ -164,7 +165,7 @@ def _residual_constants(pi, pf, go, gio):
         p,
         U,
         P,
-        p == 0 and _dim(pi, D_Q) == 0,
+        p == 0 and _dim(pi, D_Q) == 0 and not has_nonlinear(pi),
         _dim(pi, D_M),
         pf[sc],
         pf[sc + 6],
@@ -262,6 +263,27 @@ def _observe_residual(
             base + owno,
         )
     _affine_apply(work, rhso, work, rhso + n, n, xso, fo)
+    if has_nonlinear(pi):  # model (23): the generated part, at the estimate
+        nonlinear_add(
+            t,
+            work,
+            xso,
+            hist,
+            i,
+            k,
+            sig,
+            so,
+            pi,
+            pf,
+            work,
+            pvo,
+            work,
+            fo,
+            jac0,
+            False,
+            work,
+            rhso + n + n * n,
+        )
     for comp in range(n):
         out[i, res0 + comp] = hist[b, i, H_XDR, comp] - work[fo + comp]
     total = 0.0

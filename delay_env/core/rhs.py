@@ -60,7 +60,10 @@ from .layout import (
     _fseg,
     _iseg,
     _row_layout,
+    rhs_scratch,
 )
+from .nonlinear import has_nonlinear, nonlinear_add, nonlinear_delays_near, nonlinear_scratch
+from .packing import kernel_points
 
 
 @_hot_inline
@@ -146,13 +149,6 @@ def add_forcing(t, pi, pf, f, fo):
         sw = forcing_factor(t, pi, pf)
         for j in range(n):
             f[fo + j] += pf[fa0 + j] * sw
-
-
-@_hot
-def rhs_scratch(n, p, K):
-    """Floats of scratch `plant_rhs` needs after its offset (K: largest kernel breakpoints)."""
-    w = n + p
-    return 2 * w + 5 * w + max(K, 2) * w
 
 
 @_hot
@@ -272,6 +268,10 @@ def plant_rhs(
             wo + 2 * (n + p),
         )
     add_forcing(t, pi, pf, f, fo)
+    if has_nonlinear(pi):  # model (23): the generated part
+        nonlinear_add(
+            t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, want_jac, work, wo
+        )
 
 
 @_hot_inline
@@ -407,20 +407,22 @@ def _needs_two_sided(t, pi, pf, pv, pvo, sig, so):
         for c in range(p * KJ):
             if abs(sig[jt0 + c] - s) <= tol:
                 return True
+    if has_nonlinear(pi):
+        return nonlinear_delays_near(t, tol, pi, pv, pvo, sig, so, jt0, p * KJ)
     return False
 
 
 def work_size(scenario: Scenario) -> int:
     """Scratch floats `plant_rhs` needs for this scenario (`rhs_scratch`)."""
-    longest = 2
-    for ker in scenario.kernels:
-        longest = max(longest, len(ker.weight_xi))
-    for u in scenario.unknowns:
-        if u.kind == "kernel":
-            longest = max(longest, u.grid)
     n = scenario.states
+    nonlinear = scenario.nonlinear
+    extra = (
+        0
+        if nonlinear is None
+        else nonlinear_scratch(n, scenario.inputs, len(nonlinear.lookups), len(scenario.params))
+    )
     # + F and A0 of the affine right-hand side (`_shared_lookups`) ahead of the scratch
-    return int(rhs_scratch(n, scenario.inputs, longest)) + n + n * n + 8
+    return int(rhs_scratch(n, scenario.inputs, kernel_points(scenario))) + extra + n + n * n + 8
 
 
 def work_row_size(scenario: Scenario) -> int:

@@ -157,7 +157,23 @@ def leaves(value):
 
 
 def test_builtins_are_listed():
-    assert list_builtin_scenarios() == ["example1", "example2", "example3"]
+    assert list_builtin_scenarios() == [
+        "example1",
+        "example2",
+        "example3",
+        "hutchinson",
+        "mackey_glass",
+        "saturation",
+    ]
+
+
+@pytest.mark.parametrize("name", ["hutchinson", "mackey_glass", "saturation"])
+def test_nonlinear_builtin_round_trips(name):
+    s = load_scenario(name)
+    assert s.rhs and s.nonlinear is not None
+    assert "(23)" in s.description
+    assert scenario_to_dict(s)["rhs"] == list(s.rhs)
+    assert load_scenario(scenario_to_dict(s)) == s
 
 
 @pytest.mark.parametrize("name", ["example1", "example2", "example3"])
@@ -587,8 +603,8 @@ def test_error_for_toml_syntax(tmp_path):
 def test_error_for_an_unknown_builtin():
     err = error_of("example4")
     assert (
-        str(err)
-        == "example4: no built-in scenario of that name (built-ins: example1, example2, example3)"
+        str(err) == "example4: no built-in scenario of that name (built-ins: example1, example2, "
+        "example3, hutchinson, mackey_glass, saturation)"
     )
     assert "built-ins: example1" in str(error_of("builtin:plant"))
 
@@ -768,7 +784,7 @@ def test_error_classes(edit, where, reason):
     d = base()
     if where == "unknown.unused":
         d["params"]["unused"] = 1.0
-        reason = "used by no term or kernel"
+        reason = "used by no term, kernel or rhs"
     edit(d)
     if reason is None:
         load_scenario(d)  # still valid
