@@ -49,6 +49,16 @@ class NotApplicable(ValueError):
     """The estimator cannot handle this model (said at reset, with the reason)."""
 
 
+def require_linear(name: str, scenario, law: str) -> None:
+    """Raise `NotApplicable` when `scenario` has a nonlinear ``rhs`` (model (23)); `law` says
+    what of the linear model the estimator relies on."""
+    if scenario.rhs:
+        raise NotApplicable(
+            f"{name}: {law}; this scenario's rhs is nonlinear (model 23): use algorithm_a, "
+            "algorithm_b, least_squares or adaptive_identifier"
+        )
+
+
 class ObservationError(ValueError):
     """An observation is malformed: a NaN, a missing key or a wrong shape."""
 

@@ -66,7 +66,7 @@ from delay_env.scenario_types import Scenario
 from delay_env.signals import InputSignal, pack_signals, signal_capacity
 
 from . import _sliding_kernels as kern
-from .base import Estimator, NotApplicable, ObservationError, register
+from .base import Estimator, NotApplicable, ObservationError, register, require_linear
 
 __all__ = ["SlidingModeEstimator", "AlgorithmA", "AlgorithmB", "AlgorithmC", "DistributedDelay"]
 
@@ -559,6 +559,9 @@ class AlgorithmC(SlidingModeEstimator):
 
     def _check_model(self, sc: Scenario, signal: InputSignal | None = None) -> None:
         super()._check_model(sc, signal)
+        require_linear(
+            self.name, sc, "the integrals of (55)-(57) are taken in closed form over linear terms"
+        )
         if sc.kernels:
             raise NotApplicable(f"{self.name}: distributed delays (kernels) are not supported")
         varying = [p.name for p in sc.params if p.kind in ("sine", "table") and p.is_time_varying]

@@ -234,6 +234,11 @@ def _analyse(
         h0_singular_spans=h0_singular_spans,
         rank_condition=rank_result,
         input_richness=richness,
+        lemma1_reason=(
+            "the rhs is nonlinear (model 23); Lemma 1 is stated for linear terms"
+            if sc.rhs
+            else "no unknown delay"
+        ),
     )
 
 

@@ -210,6 +210,10 @@ def rank_condition(
         commensurate; the string says which, or summarises the result.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if sc.rhs:
+        return None, (
+            "rank condition (6) not applicable: the right-hand side is nonlinear (rhs, model 23)"
+        )
     if sc.inputs == 0:
         return None, (
             "rank condition (6) not applicable: no input (p = 0); identifiability can only "

@@ -103,7 +103,7 @@ def _lemma1_sums(trajectory: Trajectory, grid: _Grid, sizes: _ModelSizes) -> _Le
     names = sc.unknown_names
     delay_names = _unknown_delays(sc)
     r = len(delay_names)
-    if not r:
+    if not r or sc.rhs:  # Lemma 1's f_j, g_j (33), (35) are sums of linear terms
         return None
     Rr = sizes.ranges[[names.index(d) for d in delay_names]]
     # H0_ij = <f_j(t_i), g_j(t_i)> (Lemma 1), in units of the ranges

@@ -230,6 +230,8 @@ class IdentifiabilityReport:
     rank_condition: RankCondition | None
     input_richness: InputRichness | None
     thresholds: dict[str, Any] = field(default_factory=dict)
+    #: why Lemma 1 was not evaluated (when h0_singular_spans is None)
+    lemma1_reason: str = "no unknown delay"
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict (``json.dumps`` works; infinite values are null)."""
@@ -346,7 +348,7 @@ class IdentifiabilityReport:
             "normalised Gram of its rows",
         ]
         if self.h0_singular_spans is None:
-            lines.append("  not applicable: no unknown delay")
+            lines.append(f"  not applicable: {self.lemma1_reason}")
         else:
             lines += [
                 f"  whole horizon: lambda_min(M) = {_fmt(self.h0_min_eig)}",

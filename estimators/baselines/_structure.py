@@ -23,7 +23,7 @@ import numpy as np
 
 from delay_env.scenario_types import Scenario
 
-from ..base import NotApplicable
+from ..base import NotApplicable, require_linear
 
 __all__ = ["input_delay_structure"]
 
@@ -49,6 +49,7 @@ def input_delay_structure(name: str, sc: Scenario) -> np.ndarray:
     NotApplicable
         With the reason, for any other structure (see the module docstring).
     """
+    require_linear(name, sc, "needs the linear structure x' = (known terms) + B_h u(t - h)")
     if sc.inputs < 1:
         raise NotApplicable(f"{name}: estimates an input delay; the scenario has no input u")
     if len(sc.unknowns) != 1 or sc.unknowns[0].kind != "param":

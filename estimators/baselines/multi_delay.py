@@ -18,7 +18,7 @@ import numpy as np
 
 from delay_env.scenario_types import Entry, Param, Scenario, Term, Unknown
 
-from ..base import NotApplicable, register
+from ..base import NotApplicable, register, require_linear
 from ._base import check_positive
 from .adaptive_identifier import IdentifierBase
 
@@ -70,6 +70,7 @@ def fictitious_model(name: str, sc: Scenario, m: int, alpha_bound: float = 2.0):
         When an unknown delay's term has unknown or time-varying entries, or an unknown delay is
         also a matrix entry.
     """
+    require_linear(name, sc, "the fictitious terms of (14) split linear terms A_h x(t - h)")
     n, p = sc.states, sc.inputs
     delays = [u.name for u in sc.unknowns if u.kind == "param" and u.name in sc.delay_params()]
     if not delays:
