@@ -33,6 +33,7 @@ _LAZY = {
     "Scenario": ".scenario_types",
     "ScenarioError": ".scenario",
     "Trajectory": ".plant",
+    "generated_code": ".show_code",
     "list_builtin_scenarios": ".scenario",
     "load_scenario": ".scenario",
     "scenario_to_dict": ".scenario",
