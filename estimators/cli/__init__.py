@@ -9,6 +9,8 @@
     delay-id list                     built-in scenarios and estimators
     delay-id check SCENARIO [--json]  is the scenario identifiable?
     delay-id figures --out DIR        the paper's figures 2-7 and 9-12
+    delay-id show-code SCENARIO [--path]
+                                      the Python generated for a nonlinear rhs
 
 A bad argument or file: exit code 2 and one line that says what and where.
 

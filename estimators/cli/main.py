@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from . import commands_compare, commands_figures, commands_run
+from . import commands_code, commands_compare, commands_figures, commands_run
 from .usage import OneLineParser, UsageError
 
 __all__ = ["COMPILING", "OPTIONAL_EXTRAS", "build_parser", "main"]
@@ -41,6 +41,7 @@ def build_parser() -> OneLineParser:
     commands_run.add_run_parsers(sub)
     commands_compare.add_compare_parser(sub)
     commands_figures.add_figures_parser(sub)
+    commands_code.add_show_code_parser(sub)
     return parser
 
 

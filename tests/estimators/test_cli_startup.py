@@ -43,6 +43,7 @@ def _probe(*argv: str) -> dict:
         (["--help"], 0),
         (["run", "--help"], 0),
         (["compare", "--help"], 0),
+        (["show-code", "--help"], 0),
         (["list"], 0),
         (["nosuch"], 2),
         (["run", "example1", "--seed", "-1"], 2),
