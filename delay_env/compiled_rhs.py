@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numba as nb
 
+from .callbacks import PYTHON_CALLBACKS
 from .codegen import Structure, generate_source
 
 #: environment variable naming the cache directory
@@ -125,8 +126,6 @@ def compile_structure(structure: Structure, comments: tuple[str, ...] = ()) -> C
     sys.modules[name] = module
     spec.loader.exec_module(module)
     if nb.config.DISABLE_JIT:  # the plain functions, called by `delay_env.core.nonlinear`
-        from .core.nonlinear import PYTHON_CALLBACKS
-
         delay_address, rhs_address = id(module.delay), id(module.rhs)
         PYTHON_CALLBACKS[delay_address] = module.delay
         PYTHON_CALLBACKS[rhs_address] = module.rhs

@@ -25,6 +25,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from ..callbacks import PYTHON_CALLBACKS
 from .decorators import _hot, _hot_inline
 from .history import history_value_at
 from .inputs import input_value_at
@@ -46,9 +47,6 @@ from .layout import (
     _fseg,
     _iseg,
 )
-
-#: the generated functions under NUMBA_DISABLE_JIT=1: address -> the plain Python function
-PYTHON_CALLBACKS: dict[int, object] = {}
 
 if nb.config.DISABLE_JIT:  # plain Python for debugging: views instead of pointers
 
