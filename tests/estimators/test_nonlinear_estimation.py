@@ -36,3 +36,42 @@ def test_algorithm_a_converges_on_nonlinear_plants(name, duration, deadline, fac
     assert np.isfinite(t).all() and (t <= deadline).all(), f"t_converged = {t}"
     error = batch.final_error() / np.abs(batch.truths[-1])
     assert (error <= 1e-6).all(), f"final relative errors {error.max(axis=0)}"
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """The nonlinear cases of `recorded_cases` (DOP853 by the method of steps) as files."""
+    from recorded_cases import CASES
+
+    folder = tmp_path_factory.mktemp("nonlinear_data")
+    files = {}
+    for name in ("mackey_glass", "saturation"):
+        case = CASES[name]
+        for noise in (0.0, 1e-3):
+            csv = case.write_csv(folder / f"{name}_{noise:g}.csv", ts=0.01, noise=noise, seed=1)
+            files[name, noise] = (case, case.write_model(folder / f"{name}.toml"), str(csv))
+    return files
+
+
+# (case, noise of x relative to its RMS, absolute tolerance on every unknown)
+RECORDED = [
+    ("mackey_glass", 0.0, 2e-3),
+    ("saturation", 0.0, 2e-3),
+    ("mackey_glass", 1e-3, 1e-2),
+    ("saturation", 1e-3, 1e-2),
+]
+
+
+@pytest.mark.parametrize(("name", "noise", "tolerance"), RECORDED)
+def test_algorithm_a_fits_independent_nonlinear_data(recorded, name, noise, tolerance):
+    """No inverse crime: the data come from an independent solver sampled every 0.01 s (x only,
+    noisy where asked; x' is differentiated by the estimator), the plant's truth off the model's
+    grid (tau = 0.837, h = 0.47)."""
+    import estimators
+
+    case, model, csv = recorded[name, noise]
+    result = estimators.fit(csv, model, "algorithm_a", analyse=False)
+    truth = np.array([case.truth[u] for u in result.unknowns])
+    error = np.abs(result.estimate - truth)
+    assert (error < tolerance).all(), (result.unknowns, result.estimate, truth)
+    assert result.t_converged is not None

@@ -24,6 +24,10 @@ Cases:
   K = 1.5, L = 0.83 s, in a step test: u piecewise constant, its steps on the 0.1 s grid;
   unknown L.
 - ``fopdt_joint``: the same data as x' = a x + b u(t - L) with a = -1/T, b = K/T and L all unknown.
+- ``mackey_glass``: x' = 2 x(t - tau) / (1 + x(t - tau)^10) - x, tau = 0.837, on its limit
+  cycle; unknown tau (a nonlinear ``rhs``, model 23).
+- ``saturation``: x' = -x + b tanh(u(t - h)), b = 2, h = 0.47, a multisine u large enough to
+  saturate; unknowns b and h (nonlinear).
 """
 
 from __future__ import annotations
@@ -276,6 +280,54 @@ L = { min = 0.5, max = 1.2 }
 """
 
 
+# -- mackey_glass (nonlinear, model 23) -----------------------------------------------------
+def _solve_mackey_glass(t_end: float, tau: float = 0.837, beta: float = 2.0, m: float = 10.0):
+    def rhs(t, y, sol):
+        delayed = sol.delayed(t, tau)
+        return beta * delayed / (1.0 + delayed**m) - y
+
+    past = lambda s: np.array([0.5])  # noqa: E731
+    sol = solve_method_of_steps(
+        rhs, past, [0.5], constant_delay_breakpoints([tau], t_end), rtol=RTOL, atol=ATOL
+    )
+    return (lambda t: sol(np.asarray(t)).T), (lambda t: np.zeros((np.size(t), 0)))
+
+
+_MODEL_MACKEY_GLASS = """name = "mackey_glass_model"
+description = "x' = 2 x(t - tau) / (1 + x(t - tau)^10) - x"
+rhs = ["2 * x0(t - tau) / (1 + x0(t - tau)**10) - x0"]
+
+[unknown]
+tau = { min = 0.4, max = 1.5 }
+"""
+
+
+# -- saturation (nonlinear, model 23) -------------------------------------------------------
+_U3 = _multisine([3.0, 1.5, 0.9], [0.5, 1.3, 2.1], [0.0, 1.0, 2.0])
+
+
+def _solve_saturation(t_end: float, b: float = 2.0, h: float = 0.47):
+    def rhs(t, y, sol):
+        return -y + b * np.tanh(_U3(t - h))
+
+    past = lambda s: np.array([0.0])  # noqa: E731
+    sol = solve_method_of_steps(
+        rhs, past, [0.0], constant_delay_breakpoints([h], t_end), rtol=RTOL, atol=ATOL
+    )
+    return (lambda t: sol(np.asarray(t)).T), (lambda t: _U3(np.asarray(t))[:, None])
+
+
+_MODEL_SATURATION = """name = "saturation_model"
+description = "x' = -x + b tanh(u(t - h))"
+inputs = 1
+rhs = ["-x0 + b * tanh(u0(t - h))"]
+
+[unknown]
+b = { min = 0.5, max = 4.0 }
+h = { min = 0.0, max = 1.0 }
+"""
+
+
 CASES: dict[str, Case] = {
     case.name: case
     for case in (
@@ -310,6 +362,20 @@ CASES: dict[str, Case] = {
             start=0.0,
             duration=36.0,
             description="first order plus dead time, step test, a, b and L unknown",
+        ),
+        Case(
+            "mackey_glass",
+            _MODEL_MACKEY_GLASS,
+            {"tau": 0.837},
+            _solve_mackey_glass,
+            description="Mackey-Glass on its limit cycle, the delay unknown (nonlinear)",
+        ),
+        Case(
+            "saturation",
+            _MODEL_SATURATION,
+            {"b": 2.0, "h": 0.47},
+            _solve_saturation,
+            description="a first-order plant behind a saturating delayed input (nonlinear)",
         ),
     )
 }
