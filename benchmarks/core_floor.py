@@ -6,7 +6,9 @@ once, then loops over them (`delay_env.core`, "Batch step"). This script writes 
 step by hand (scalar state, the two-sided logic left out because the window it times holds no
 discontinuity), runs both from the same state for the same steps, checks that they agree, and
 prints ns per sub-env step of each: the hand kernel is the floor a scenario-specialised core
-could reach.
+could reach. A last row times the generic core on the nonlinear Mackey-Glass scenario, whose
+right-hand side is generated code the core calls through its address (no hand kernel: the
+ratio is to Example 1's generic step).
 
     python benchmarks/core_floor.py [--num-envs 1024] [--steps 200] [--repeats 7]
 """
@@ -85,6 +87,54 @@ def example1_step(theta, hist, kstep, a0, a1, h, dt, low, high):
     return out
 
 
+def generic_step(plant, estimates):
+    """One call of the vector env's core on all sub-envs of `plant`, as `Plant.step` makes it."""
+    mask = np.ones(plant.kstep.shape[0], dtype=bool)
+
+    def step():
+        return plant._step(
+            mask,
+            estimates,
+            plant.hist,
+            plant.kstep,
+            plant.sigs,
+            plant.pi,
+            plant.pf,
+            plant.noise,
+            0,
+            plant.work,
+            *plant._shared,
+        )
+
+    return step
+
+
+def best_ns(step, hist, kstep, steps: int, repeats: int) -> float:
+    """Thread-CPU ns per sub-env step of `step`: best of `repeats` runs of `steps` calls, each
+    from the state `hist`, `kstep` held when called (restored before every run)."""
+    start_hist, start_k = hist.copy(), kstep.copy()
+    best = math.inf
+    for _ in range(repeats):
+        hist[...] = start_hist
+        kstep[...] = start_k
+        begin = time.thread_time()
+        for _ in range(steps):
+            step()
+        best = min(best, time.thread_time() - begin)
+    return best / steps / kstep.shape[0] * 1e9
+
+
+def mackey_glass_ns(num_envs: int, steps: int, repeats: int) -> float:
+    """ns per sub-env step of the generic core on the Mackey-Glass scenario (from t = 3)."""
+    venv = DelayIdVectorEnv(num_envs=num_envs, scenario="mackey_glass")
+    _, info = venv.reset(seed=0)
+    estimates = np.array([m["guess"] for m in info["model"]])
+    for _ in range(3000):
+        venv.step(estimates)
+    plant = venv._plant
+    return best_ns(generic_step(plant, estimates), plant.hist, plant.kstep, steps, repeats)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num-envs", type=int, default=1024)
@@ -103,23 +153,7 @@ def main(argv=None) -> None:
     a0, a1, h = params["a0"], params["a1"], params["h"]
     low, high = sc.unknowns[0].low, sc.unknowns[0].high
     start_hist, start_k = plant.hist.copy(), plant.kstep.copy()
-    mask = np.ones(N, dtype=bool)
-
-    def generic():
-        return plant._step(
-            mask,
-            estimates,
-            plant.hist,
-            plant.kstep,
-            plant.sigs,
-            plant.pi,
-            plant.pf,
-            plant.noise,
-            0,
-            plant.work,
-            *plant._shared,
-        )
-
+    generic = generic_step(plant, estimates)
     hand_hist, hand_k = start_hist.copy(), start_k.copy()
 
     def hand():
@@ -141,19 +175,12 @@ def main(argv=None) -> None:
         )
         worst = max(worst, float(np.max(np.abs(theirs - ours) / (1.0 + np.abs(ours)))))
 
-    def best_ns(step, hist, kstep):
-        best = math.inf
-        for _ in range(args.repeats):
-            hist[...] = start_hist
-            kstep[...] = start_k
-            begin = time.thread_time()
-            for _ in range(args.steps):
-                step()
-            best = min(best, time.thread_time() - begin)
-        return best / args.steps / N * 1e9
-
-    generic_ns = best_ns(generic, plant.hist, plant.kstep)
-    hand_ns = best_ns(hand, hand_hist, hand_k)
+    # both timed from the state the agreement check started from
+    plant.hist[...], plant.kstep[...] = start_hist, start_k
+    hand_hist[...], hand_k[...] = start_hist, start_k
+    generic_ns = best_ns(generic, plant.hist, plant.kstep, args.steps, args.repeats)
+    hand_ns = best_ns(hand, hand_hist, hand_k, args.steps, args.repeats)
+    nonlinear_ns = mackey_glass_ns(N, args.steps, args.repeats)
     print(
         f"## Batch step: generic core vs a kernel written for Example 1 (N = {N}, thread CPU time, "
         f"best of {args.repeats} x {args.steps} steps)\n"
@@ -162,6 +189,10 @@ def main(argv=None) -> None:
     print("|---|---:|---:|")
     print(f"| generic core (`step_envs`) | {generic_ns:.0f} | {generic_ns / hand_ns:.1f}x |")
     print(f"| hand-written Example 1 | {hand_ns:.0f} | 1.0x |")
+    print(
+        f"| generic core, Mackey-Glass (generated rhs) | {nonlinear_ns:.0f} | - "
+        f"({nonlinear_ns / generic_ns:.1f}x Example 1's generic step) |"
+    )
     print(
         "\nLargest relative difference of x, x', residual, error, reward over the window: "
         f"{worst:.1e}"

@@ -3,13 +3,16 @@
 Prints one Markdown table: `DelayIdEnv` through ``gym.make("delay_env/Example1-v0")`` beside
 ``gym.make("CartPole-v1")``, and `DelayIdVectorEnv` through ``gym.make_vec(..., num_envs=N)``
 beside CartPole's own vector env (``vectorization_mode="vector_entry_point"``), with the ratios
-and the targets (single >= 1.0x CartPole, vector >= 0.5x). Then the accuracy line: |x(10) -
-exact| on Example 1 at dt = 1e-3 through the same env.
+and the targets (single >= 1.0x CartPole, vector >= 0.5x). Each has a row for Example 1 and
+one for a nonlinear right-hand side, the Mackey-Glass scenario through
+``gym.make("delay_env/DelayID-v0", scenario="mackey_glass")`` (its generated code called by
+the core). Then the accuracy line: |x(10) - exact| on Example 1 at dt = 1e-3 through the same
+env.
 
 Every env steps a constant action (the scenario's guess; CartPole pushes right) and is reset
 when its episode ends; the time of those resets is counted, as a user's loop would pay it.
 Vector rates are env-steps per second (N per vector step). Each env is warmed up first (numba's
-compile is cached on disk and excluded). The four measurements are interleaved and repeated
+compile is cached on disk and excluded). The six measurements are interleaved and repeated
 (``--repeats``), and each rate is the best of its repeats, so that a burst of load from other
 processes on the machine hurts both sides of a ratio alike. No assertion is made on time:
 this is a report, not a test.
@@ -34,6 +37,8 @@ import delay_env
 #: targets from the design: the single env at least CartPole's rate, the vector env half of it
 TARGET_SINGLE = 1.0
 TARGET_VECTOR = 0.5
+#: the scenario of the nonlinear rows (Mackey-Glass, a generated right-hand side)
+NONLINEAR = "mackey_glass"
 
 REFERENCE = Path(__file__).resolve().parents[1] / "tests" / "data" / "example1_exact.json"
 
@@ -119,17 +124,26 @@ def main(argv=None) -> None:
     venv = gym.make_vec("delay_env/Example1-v0", num_envs=N)
     cvenv = gym.make_vec("CartPole-v1", num_envs=N, vectorization_mode="vector_entry_point")
     actions_n = np.tile(guess, (N, 1))
-    ours_1 = cart_1 = ours_n = cart_n = 0.0
+    # a nonlinear right-hand side: generated code, called by the core through its address
+    mg_env = gym.make("delay_env/DelayID-v0", scenario=NONLINEAR)
+    mg_guess = mg_env.reset(seed=0)[1]["model"]["guess"]
+    mg_venv = gym.make_vec("delay_env/DelayID-v0", num_envs=N, scenario=NONLINEAR)
+    mg_actions_n = np.tile(mg_guess, (N, 1))
+    ours_1 = cart_1 = ours_n = cart_n = mg_1 = mg_n = 0.0
     for _ in range(max(1, args.repeats)):
         ours_1 = max(ours_1, rate_single(env, guess, args.seconds))
         cart_1 = max(cart_1, rate_single(cart, 1, args.seconds))
+        mg_1 = max(mg_1, rate_single(mg_env, mg_guess, args.seconds))
         # explicit resets at the episode's end (10,000 steps): see rate_vector
         ours_n = max(ours_n, rate_vector(venv, actions_n, args.seconds, venv.scenario.n_steps))
         cart_n = max(cart_n, rate_vector(cvenv, np.ones(N, dtype=np.int64), args.seconds, None))
-    for e in (env, cart, venv, cvenv):
+        mg_n = max(mg_n, rate_vector(mg_venv, mg_actions_n, args.seconds, mg_venv.scenario.n_steps))
+    for e in (env, cart, venv, cvenv, mg_env, mg_venv):
         e.close()
 
     err, x10 = example1_accuracy()
+    mg_single = f'DelayIdEnv `gym.make("delay_env/DelayID-v0", scenario="{NONLINEAR}")`'
+    mg_vector = f'DelayIdVectorEnv `gym.make_vec("delay_env/DelayID-v0", scenario="{NONLINEAR}")`'
 
     def row(name, n, ours, theirs, target):
         ratio = ours / theirs
@@ -150,6 +164,7 @@ def main(argv=None) -> None:
     print("| env | N | steps/s | CartPole-v1 steps/s | ratio | target | met |")
     print("|---|---|---|---|---|---|---|")
     print(row('DelayIdEnv `gym.make("delay_env/Example1-v0")`', 1, ours_1, cart_1, TARGET_SINGLE))
+    print(row(mg_single, 1, mg_1, cart_1, TARGET_SINGLE))
     print(
         row(
             'DelayIdVectorEnv `gym.make_vec("delay_env/Example1-v0")`',
@@ -159,6 +174,7 @@ def main(argv=None) -> None:
             TARGET_VECTOR,
         )
     )
+    print(row(mg_vector, N, mg_n, cart_n, TARGET_VECTOR))
     print()
     print(
         f"Accuracy: Example 1 at dt = 1e-3 (RK4): |x(10) - exact| = {err:.1e} (x(10) = {x10:.15f})"

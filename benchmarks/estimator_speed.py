@@ -14,7 +14,8 @@ batched estimator: its step costs no more than the env step it follows. Both are
 over the batch on one thread (the vector env's threaded step, ``parallel=True``, is off by
 default and not used here).
 Estimators run with their default parameters on the paper's Examples 1, 2 and 3 (and
-``distributed`` on the distributed-kernel quality family).
+``distributed`` on the distributed-kernel quality family, ``algorithm_a`` on the nonlinear
+Mackey-Glass scenario through ``gym.make("delay_env/DelayID-v0", scenario="mackey_glass")``).
 
 Each measurement starts with a warm-up chunk of steps (numba's compile caches are on disk; the
 first call loads them), then times chunks of ``--steps`` steps (``--steps-batched`` at
@@ -49,15 +50,24 @@ from delay_env import DelayIdVectorEnv, load_scenario  # noqa: E402
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "results" / "estimator_speed.md"
 
-#: (label, env id or None, scenario) measured, and the estimators run on each
-CASES = (
-    ("Example 1", "delay_env/Example1-v0", "example1"),
-    ("Example 2", "delay_env/Example2-v0", "example2"),
-    ("Example 3", "delay_env/Example3-v0", "example3"),
-    ("distributed kernel", None, str(HERE / "scenarios" / "quality_distributed.toml")),
-)
 ESTIMATORS = ("algorithm_a", "algorithm_b", "algorithm_c")
 KERNEL_ESTIMATORS = ("distributed",)
+#: the estimator of the nonlinear row (the laws built on linear terms refuse an rhs)
+NONLINEAR_ESTIMATORS = ("algorithm_a",)
+
+#: (label, env id or None, scenario, estimators run on it) measured
+CASES = (
+    ("Example 1", "delay_env/Example1-v0", "example1", ESTIMATORS),
+    ("Example 2", "delay_env/Example2-v0", "example2", ESTIMATORS),
+    ("Example 3", "delay_env/Example3-v0", "example3", ESTIMATORS),
+    (
+        "distributed kernel",
+        None,
+        str(HERE / "scenarios" / "quality_distributed.toml"),
+        KERNEL_ESTIMATORS,
+    ),
+    ("Mackey-Glass", None, "mackey_glass", NONLINEAR_ESTIMATORS),
+)
 
 #: the batch target: estimator steps/s >= env steps/s
 TARGET = 1.0
@@ -147,8 +157,7 @@ def main(argv=None) -> int:
     rows = []
     load_before = os.getloadavg()[0]
     start = time.perf_counter()
-    for label, env_id, scenario in CASES:
-        names = KERNEL_ESTIMATORS if env_id is None else ESTIMATORS
+    for label, env_id, scenario, names in CASES:
         for name in names:
             for n, steps in ((1, args.steps), (N, args.steps_batched)):
                 env_rate, est_rate, chunks = measure(
