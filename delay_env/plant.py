@@ -127,6 +127,12 @@ class Plant:
         self._shared = np.empty(floats), np.zeros(ints + N, dtype=np.int64)  # + the groups of N
 
     # -- episode control -----------------------------------------------------------------
+
+    def __setstate__(self, state: dict) -> None:
+        # an unpickled plant (another process): the generated code's addresses are this one's
+        self.__dict__.update(state)
+        core.refresh_nonlinear(self.pi, self.scenario)
+
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes in the sub-envs of `mask` (all by default), drawing each one's
         input and noise from ``rngs[i]`` (a numpy Generator). Returns the output rows (N, width)."""

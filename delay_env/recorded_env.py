@@ -159,6 +159,11 @@ class _Histories:
         self.signals: dict[int, Any] = {}
         self._pack()
 
+    def __setstate__(self, state: dict) -> None:
+        # an unpickled env (another process): the generated code's addresses are this one's
+        self.__dict__.update(state)
+        core.refresh_nonlinear(self.pi, self.scenario)
+
     def _pack(self) -> None:
         sc = self.scenario
         self.pi, self.pf = core.pack_plant(

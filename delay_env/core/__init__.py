@@ -138,7 +138,15 @@ from .layout import (
     shared_sizes,
 )
 from .observe import batch_outcome, truth_values
-from .packing import history_length, history_rows, pack_plant, ring_length, ring_size, signal_width
+from .packing import (
+    history_length,
+    history_rows,
+    pack_plant,
+    refresh_nonlinear,
+    ring_length,
+    ring_size,
+    signal_width,
+)
 from .residual import (
     eval_at_times,
     residual_and_jacobian,
@@ -249,6 +257,7 @@ __all__ = [
     "output_columns",
     "output_width",
     "pack_plant",
+    "refresh_nonlinear",
     "param_values",
     "param_values_at",
     "plant_rhs",

@@ -405,3 +405,17 @@ def _pack_nonlinear(scenario: Scenario, ints: _Segments) -> None:
     kinds = [0 if kind == "x" else 1 for kind, _, _ in model.lookups]
     entries = [entry for _, entry, _ in model.lookups]
     ints.set(IS_NL, slots + kinds + entries)
+
+
+def refresh_nonlinear(pi: np.ndarray, scenario: Scenario) -> None:
+    """Write this process's addresses of the generated code into packed arrays made in another
+    process (an unpickled env): machine-code addresses are only valid where they were taken."""
+    model = scenario.nonlinear
+    if model is None:
+        return
+    from ..nonlinear import compile_nonlinear
+
+    compiled = compile_nonlinear(model)
+    nl = int(pi[IS_NL])
+    pi[nl + NL_ADDR_DELAY] = compiled.delay_address
+    pi[nl + NL_ADDR_RHS] = compiled.rhs_address

@@ -252,3 +252,30 @@ def test_nonlinear_scenario_passes_gymnasiums_env_checker():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_env(gym.make("delay_env/DelayID-v0", scenario="saturation").unwrapped)
+
+
+def test_an_env_pickled_in_one_process_steps_in_another(tmp_path):
+    """The packed plant holds machine-code addresses: unpickling must refresh them."""
+    dump = tmp_path / "env.pkl"
+    make = (
+        "import pickle, numpy as np, gymnasium as gym, delay_env\n"
+        "env = gym.make('delay_env/DelayID-v0', scenario='hutchinson').unwrapped\n"
+        "env.reset(seed=2)\n"
+        "for _ in range(50):\n"
+        "    env.step(np.array([1.0, 2.0]))\n"
+        f"pickle.dump(env, open({str(dump)!r}, 'wb'))\n"
+        "obs = env.step(np.array([1.0, 2.0]))[0]\n"
+        "print(repr(float(obs['x'][0])))\n"
+    )
+    load = (
+        "import pickle, numpy as np, delay_env\n"
+        "import delay_env.env\n"
+        f"env = pickle.load(open({str(dump)!r}, 'rb'))\n"
+        "obs = env.step(np.array([1.0, 2.0]))[0]\n"
+        "print(repr(float(obs['x'][0])))\n"
+    )
+    first = run_python(make)
+    assert first.returncode == 0, first.stderr
+    second = run_python(load)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout == first.stdout
