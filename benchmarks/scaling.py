@@ -21,9 +21,11 @@ h_max of an episode, instead of the initial function. Stepping then runs a const
 (the scenario's guess) for about ``--seconds`` and at least 3 vector steps, in chunks; the
 env's own autoreset (NEXT_STEP) resets sub-envs at the episode's end, and that time is
 counted. The rate is the mean over the window; "best chunk" is the fastest chunk, less hurt by
-other processes on a shared machine. No assertion is made on time: this is a report.
+other processes on a shared machine. Every point is measured in ``--repeats`` interleaved
+rounds and the fastest round kept; the RSS growth is that of the current RSS from before the
+env was made to the end of its window. No assertion is made on time: this is a report.
 
-    python benchmarks/scaling.py [--seconds 1] [--json]
+    python benchmarks/scaling.py [--seconds 1] [--repeats 3] [--json]
     python benchmarks/scaling.py --tables-from saved.json   # the tables of a --json run
 """
 
@@ -33,7 +35,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import time
 
 import gymnasium as gym
@@ -56,9 +57,10 @@ WARMUP_STEPS = 3
 BATCH = 1024
 
 
-def peak_rss_bytes() -> int:
-    """The process's peak resident set size so far (Linux reports KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+def rss_bytes() -> int:
+    """The process's resident set size now (Linux: the second field of /proc/self/statm)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
 def plant_bytes_per_env(venv) -> float:
@@ -90,7 +92,7 @@ def time_steps(venv, actions: np.ndarray, seconds: float, min_steps: int = 3) ->
     fast_forward(venv)
     chunk = max(1, CHUNK_SUB_STEPS // n)
     steps, best = 0, 0.0
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     while True:
         begin = time.perf_counter()
         for _ in range(chunk):
@@ -101,13 +103,19 @@ def time_steps(venv, actions: np.ndarray, seconds: float, min_steps: int = 3) ->
         if now - start >= seconds and steps >= min_steps:
             break
     rate = steps * n / (now - start)
-    return {"steps_per_s": rate, "best_chunk_steps_per_s": best, "vector_steps": steps}
+    return {
+        "steps_per_s": rate,
+        "best_chunk_steps_per_s": best,
+        "vector_steps": steps,
+        # below 1 when other processes took the CPU from this one during the window
+        "cpu_share": (time.process_time() - cpu_start) / (now - start),
+    }
 
 
 def measure(make, seconds: float) -> dict:
     """Time one env made by `make()`; adds ns per sub-env step, bytes per sub-env and the
-    growth of the peak RSS from before the env was made."""
-    rss_before = peak_rss_bytes()
+    growth of the RSS from before the env was made to the end of its timing."""
+    rss_before = rss_bytes()
     venv = make()
     guess = venv.reset(seed=0)[1]["model"][0]["guess"]
     actions = np.tile(np.asarray(guess, dtype=np.float64), (venv.num_envs, 1))
@@ -116,7 +124,7 @@ def measure(make, seconds: float) -> dict:
     row["ns_per_sub_env_step"] = 1e9 / row["steps_per_s"]
     row["bytes_per_sub_env"] = plant_bytes_per_env(venv)
     row["ring_points"] = int(venv.unwrapped._plant.history_length)
-    row["peak_rss_growth_bytes"] = peak_rss_bytes() - rss_before
+    row["rss_growth_bytes"] = rss_bytes() - rss_before
     venv.close()
     return row
 
@@ -165,101 +173,122 @@ def make_vec(num_envs: int, scenario=None):
     return lambda: gym.make_vec("delay_env/DelayID-v0", num_envs=num_envs, scenario=scenario)
 
 
-def run(seconds: float, quick_n1: bool = True) -> dict:
-    """All three tables' rows."""
-    by_n = [measure(make_vec(n), seconds) for n in BATCH_SIZES]
-    by_history = []
+def best_of(rows: list[dict]) -> dict:
+    """One point's rounds merged: the fastest rates (the least disturbed round), the largest
+    RSS growth, and the CPU share of the round with the fastest mean."""
+    fastest = max(rows, key=lambda r: r["steps_per_s"])
+    merged = dict(fastest)
+    merged["best_chunk_steps_per_s"] = max(r["best_chunk_steps_per_s"] for r in rows)
+    merged["rss_growth_bytes"] = max(r["rss_growth_bytes"] for r in rows)
+    merged["ns_per_sub_env_step"] = 1e9 / merged["steps_per_s"]
+    merged["best_chunk_ns"] = 1e9 / merged["best_chunk_steps_per_s"]
+    merged["rounds"] = len(rows)
+    return merged
+
+
+def run(seconds: float, repeats: int = 3, quick_n1: bool = True) -> dict:
+    """All three tables' rows; every point is measured in `repeats` interleaved rounds."""
+    points: list[tuple[str, dict, object]] = [("by_num_envs", {}, make_vec(n)) for n in BATCH_SIZES]
     for ratio in HISTORY_RATIOS:
         for n in (BATCH, 1) if quick_n1 else (BATCH,):
-            row = measure(make_vec(n, history_scenario(ratio)), seconds)
-            by_history.append({"h_max_over_dt": ratio, **row})
-    by_terms = []
+            points.append(
+                ("by_history", {"h_max_over_dt": ratio}, make_vec(n, history_scenario(ratio)))
+            )
     for count in TERM_COUNTS:
         for nonlinear in (False, True):
-            row = measure(make_vec(BATCH, terms_scenario(count, nonlinear)), seconds)
-            by_terms.append(
-                {"delayed_terms": count, "form": "rhs" if nonlinear else "terms", **row}
+            key = {"delayed_terms": count, "form": "rhs" if nonlinear else "terms"}
+            points.append(
+                ("by_delayed_terms", key, make_vec(BATCH, terms_scenario(count, nonlinear)))
             )
-    return {
-        "seconds": seconds,
-        "load_average": list(os.getloadavg()),
-        "by_num_envs": by_n,
-        "by_history": by_history,
-        "by_delayed_terms": by_terms,
-    }
+    rounds: list[list[dict]] = [[] for _ in points]
+    for _ in range(max(1, repeats)):
+        for measured, (_, _, make) in zip(rounds, points, strict=True):
+            measured.append(measure(make, seconds))
+    results: dict = {"seconds": seconds, "repeats": max(1, repeats)}
+    for table in ("by_num_envs", "by_history", "by_delayed_terms"):
+        results[table] = [
+            {**key, **best_of(measured)}
+            for (name, key, _), measured in zip(points, rounds, strict=True)
+            if name == table
+        ]
+    results["load_average"] = list(os.getloadavg())
+    return results
 
 
 def _mib(value: float) -> str:
     return f"{value / (1 << 20):,.1f}"
 
 
+def _rates(r: dict) -> str:
+    """The columns every table shares: rates, ns per sub-env step and the CPU share."""
+    return (
+        f"{r['steps_per_s']:,.0f} | {r['best_chunk_steps_per_s']:,.0f} | "
+        f"{r['ns_per_sub_env_step']:,.0f} | {r['best_chunk_ns']:,.0f} | {r['cpu_share']:.2f}"
+    )
+
+
+RATE_HEADER = "env-steps/s | best chunk | ns/sub-env step | ns, best chunk | CPU share"
+
+
 def print_tables(results: dict) -> None:
     seconds = results["seconds"]
-    print(f"## Scaling of the simulation core (about {seconds:g} s of stepping per point)")
+    print(
+        f"## Scaling of the simulation core (about {seconds:g} s of stepping per point, "
+        f"best of {results['repeats']} interleaved rounds)"
+    )
     print()
     print(
         f"Python {platform.python_version()}, numpy {np.__version__}, "
         f"gymnasium {gym.__version__}, delay_env {delay_env.__version__}, "
         f"{os.cpu_count()} CPUs, {platform.machine()}, load average "
-        f"{', '.join(f'{v:.2f}' for v in results['load_average'])} at the end"
+        f"{', '.join(f'{v:.2f}' for v in results['load_average'])} at the end. "
+        "CPU share: this process's CPU time / wall time in the timed window of the round kept."
     )
     print()
     print('### 1. Against N: `gym.make_vec("delay_env/Example1-v0", num_envs=N)`')
     print()
-    print(
-        "| N | env-steps/s | best chunk | ns/sub-env step | vector steps | "
-        "bytes/sub-env | peak RSS growth (MiB) |"
-    )
-    print("|---|---|---|---|---|---|---|")
+    print(f"| N | {RATE_HEADER} | vector steps | bytes/sub-env | RSS growth (MiB) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in results["by_num_envs"]:
         print(
-            f"| {r['num_envs']} | {r['steps_per_s']:,.0f} | {r['best_chunk_steps_per_s']:,.0f} | "
-            f"{r['ns_per_sub_env_step']:,.0f} | {r['vector_steps']} | "
-            f"{r['bytes_per_sub_env']:,.0f} | {_mib(r['peak_rss_growth_bytes'])} |"
+            f"| {r['num_envs']} | {_rates(r)} | {r['vector_steps']} | "
+            f"{r['bytes_per_sub_env']:,.0f} | {_mib(r['rss_growth_bytes'])} |"
         )
     print()
     print("### 2. Against h_max/dt: Example 1 with h = h_max = R dt, dt = 1e-3")
     print()
-    print(
-        "| h_max/dt | ring points M | N | env-steps/s | best chunk | ns/sub-env step | "
-        "bytes/sub-env | peak RSS growth (MiB) |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"| h_max/dt | ring points M | N | {RATE_HEADER} | bytes/sub-env | RSS growth (MiB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in results["by_history"]:
         print(
-            f"| {r['h_max_over_dt']:,} | {r['ring_points']:,} | {r['num_envs']} | "
-            f"{r['steps_per_s']:,.0f} | {r['best_chunk_steps_per_s']:,.0f} | "
-            f"{r['ns_per_sub_env_step']:,.0f} | {r['bytes_per_sub_env']:,.0f} | "
-            f"{_mib(r['peak_rss_growth_bytes'])} |"
+            f"| {r['h_max_over_dt']:,} | {r['ring_points']:,} | {r['num_envs']} | {_rates(r)} | "
+            f"{r['bytes_per_sub_env']:,.0f} | {_mib(r['rss_growth_bytes'])} |"
         )
     print()
     print(f"### 3. Against delayed terms: x' = -x + sum_j (0.5/T) x(t - 0.1 j), N = {BATCH}")
     print()
-    print("| T | form | env-steps/s | best chunk | ns/sub-env step | ns per delayed value |")
-    print("|---|---|---|---|---|---|")
+    print(f"| T | form | {RATE_HEADER} | ns per delayed value |")
+    print("|---|---|---|---|---|---|---|---|")
     base = {
-        r["form"]: r["ns_per_sub_env_step"]
+        r["form"]: r["best_chunk_ns"]
         for r in results["by_delayed_terms"]
         if r["delayed_terms"] == TERM_COUNTS[0]
     }
     for r in results["by_delayed_terms"]:
         extra = r["delayed_terms"] - TERM_COUNTS[0]
-        per_value = f"{(r['ns_per_sub_env_step'] - base[r['form']]) / extra:,.1f}" if extra else "-"
-        print(
-            f"| {r['delayed_terms']} | `{r['form']}` | {r['steps_per_s']:,.0f} | "
-            f"{r['best_chunk_steps_per_s']:,.0f} | {r['ns_per_sub_env_step']:,.0f} | "
-            f"{per_value} |"
-        )
+        per_value = f"{(r['best_chunk_ns'] - base[r['form']]) / extra:,.1f}" if extra else "-"
+        print(f"| {r['delayed_terms']} | `{r['form']}` | {_rates(r)} | {per_value} |")
     print()
     print(
-        "ns per delayed value: (ns at T - ns at T = 1) / (T - 1), the marginal cost of one more "
-        "delayed term in a sub-env step."
+        "ns per delayed value: (best-chunk ns at T - at T = 1) / (T - 1), the marginal cost of "
+        "one more delayed term in a sub-env step."
     )
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="seconds of stepping a point")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; best kept")
     parser.add_argument("--no-n1", action="store_true", help="skip table 2's N = 1 rows")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument(
@@ -270,7 +299,7 @@ def main(argv=None) -> None:
         with open(args.tables_from) as f:
             results = json.load(f)
     else:
-        results = run(args.seconds, quick_n1=not args.no_n1)
+        results = run(args.seconds, args.repeats, quick_n1=not args.no_n1)
     if args.json:
         print(json.dumps(results, indent=2))
     else:
