@@ -25,7 +25,7 @@ other processes on a shared machine. Every point is measured in ``--repeats`` in
 rounds and the fastest round kept; the RSS growth is that of the current RSS from before the
 env was made to the end of its window. No assertion is made on time: this is a report.
 
-    python benchmarks/scaling.py [--seconds 1] [--repeats 3] [--json]
+    python benchmarks/scaling.py [--seconds 1] [--repeats 3] [--tables 1,2,3] [--json]
     python benchmarks/scaling.py --tables-from saved.json   # the tables of a --json run
 """
 
@@ -186,8 +186,11 @@ def best_of(rows: list[dict]) -> dict:
     return merged
 
 
-def run(seconds: float, repeats: int = 3, quick_n1: bool = True) -> dict:
-    """All three tables' rows; every point is measured in `repeats` interleaved rounds."""
+TABLES = ("by_num_envs", "by_history", "by_delayed_terms")
+
+
+def run(seconds: float, repeats: int = 3, quick_n1: bool = True, tables=TABLES) -> dict:
+    """The rows of `tables`; every point is measured in `repeats` interleaved rounds."""
     points: list[tuple[str, dict, object]] = [("by_num_envs", {}, make_vec(n)) for n in BATCH_SIZES]
     for ratio in HISTORY_RATIOS:
         for n in (BATCH, 1) if quick_n1 else (BATCH,):
@@ -200,12 +203,13 @@ def run(seconds: float, repeats: int = 3, quick_n1: bool = True) -> dict:
             points.append(
                 ("by_delayed_terms", key, make_vec(BATCH, terms_scenario(count, nonlinear)))
             )
+    points = [point for point in points if point[0] in tables]
     rounds: list[list[dict]] = [[] for _ in points]
     for _ in range(max(1, repeats)):
         for measured, (_, _, make) in zip(rounds, points, strict=True):
             measured.append(measure(make, seconds))
     results: dict = {"seconds": seconds, "repeats": max(1, repeats)}
-    for table in ("by_num_envs", "by_history", "by_delayed_terms"):
+    for table in tables:
         results[table] = [
             {**key, **best_of(measured)}
             for (name, key, _), measured in zip(points, rounds, strict=True)
@@ -245,36 +249,48 @@ def print_tables(results: dict) -> None:
         "CPU share: this process's CPU time / wall time in the timed window of the round kept."
     )
     print()
+    for table, printer in (
+        ("by_num_envs", _print_by_num_envs),
+        ("by_history", _print_by_history),
+        ("by_delayed_terms", _print_by_delayed_terms),
+    ):
+        if table in results:
+            printer(results[table])
+
+
+def _print_by_num_envs(rows: list[dict]) -> None:
     print('### 1. Against N: `gym.make_vec("delay_env/Example1-v0", num_envs=N)`')
     print()
     print(f"| N | {RATE_HEADER} | vector steps | bytes/sub-env | RSS growth (MiB) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for r in results["by_num_envs"]:
+    for r in rows:
         print(
             f"| {r['num_envs']} | {_rates(r)} | {r['vector_steps']} | "
             f"{r['bytes_per_sub_env']:,.0f} | {_mib(r['rss_growth_bytes'])} |"
         )
     print()
+
+
+def _print_by_history(rows: list[dict]) -> None:
     print("### 2. Against h_max/dt: Example 1 with h = h_max = R dt, dt = 1e-3")
     print()
     print(f"| h_max/dt | ring points M | N | {RATE_HEADER} | bytes/sub-env | RSS growth (MiB) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in results["by_history"]:
+    for r in rows:
         print(
             f"| {r['h_max_over_dt']:,} | {r['ring_points']:,} | {r['num_envs']} | {_rates(r)} | "
             f"{r['bytes_per_sub_env']:,.0f} | {_mib(r['rss_growth_bytes'])} |"
         )
     print()
+
+
+def _print_by_delayed_terms(rows: list[dict]) -> None:
     print(f"### 3. Against delayed terms: x' = -x + sum_j (0.5/T) x(t - 0.1 j), N = {BATCH}")
     print()
     print(f"| T | form | {RATE_HEADER} | ns per delayed value |")
     print("|---|---|---|---|---|---|---|---|")
-    base = {
-        r["form"]: r["best_chunk_ns"]
-        for r in results["by_delayed_terms"]
-        if r["delayed_terms"] == TERM_COUNTS[0]
-    }
-    for r in results["by_delayed_terms"]:
+    base = {r["form"]: r["best_chunk_ns"] for r in rows if r["delayed_terms"] == TERM_COUNTS[0]}
+    for r in rows:
         extra = r["delayed_terms"] - TERM_COUNTS[0]
         per_value = f"{(r['best_chunk_ns'] - base[r['form']]) / extra:,.1f}" if extra else "-"
         print(f"| {r['delayed_terms']} | `{r['form']}` | {_rates(r)} | {per_value} |")
@@ -283,12 +299,16 @@ def print_tables(results: dict) -> None:
         "ns per delayed value: (best-chunk ns at T - at T = 1) / (T - 1), the marginal cost of "
         "one more delayed term in a sub-env step."
     )
+    print()
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="seconds of stepping a point")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; best kept")
+    parser.add_argument(
+        "--tables", default="1,2,3", help="which tables to measure, e.g. 3 or 1,2 (default all)"
+    )
     parser.add_argument("--no-n1", action="store_true", help="skip table 2's N = 1 rows")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument(
@@ -299,7 +319,8 @@ def main(argv=None) -> None:
         with open(args.tables_from) as f:
             results = json.load(f)
     else:
-        results = run(args.seconds, args.repeats, quick_n1=not args.no_n1)
+        tables = [TABLES[int(i) - 1] for i in args.tables.split(",")]
+        results = run(args.seconds, args.repeats, quick_n1=not args.no_n1, tables=tables)
     if args.json:
         print(json.dumps(results, indent=2))
     else:
