@@ -82,12 +82,46 @@ def _group_offsets(pi, pf, k):
 
 
 @_hot_inline
-def _stage_nonlinear(t, i, k, hist, sigs, sw, pi, pf, G, pvo, work, xso, out, wo, jac0):
-    """work[out:out+n] += the generated part of the right-hand side (23) at the stage state
-    work[xso:xso+n] of sub-env i, the true parameter values G[pvo:] at t."""
-    nonlinear_add(
-        t, work, xso, hist, i, k, sigs, i * sw, pi, pf, G, pvo, work, out, jac0, False, work, wo
-    )
+def _stage(ctx, t, a0, fo, xso, out, nonlinear):
+    """work[out:out+n] = f(t, xs) at the stage state xs = work[xso:xso+n] of a sub-env: the
+    affine linear part F + A0 xs (F at work[fo:], A0 at G[a0:]) and, when `nonlinear`, the
+    generated part (23) at the true parameter values G[pvo:]. ctx: `_sub_env_context`."""
+    i, k, n, hist, sigs, sw, pi, pf, G, pvo, work, wo, jac0 = ctx
+    _affine_apply(work, fo, G, a0, n, xso, out)
+    if nonlinear:
+        nonlinear_add(
+            t, work, xso, hist, i, k, sigs, i * sw, pi, pf, G, pvo, work, out, jac0, False, work, wo
+        )
+
+
+@_hot_inline
+def _midpoint_sub_env(
+    i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, nonlinear
+):
+    """Phase 1 for sub-env i: k1 from the history, then (RK4) F at the midpoint, k2 and k3.
+    c: (n, dt, tn, bk, pvo, sro, a0, k1r, xsr, rhsr, wr) of `_group_offsets`. Called with a
+    constant `nonlinear`: once inlined, the linear core's loop holds no call to the generated
+    code."""
+    n, dt, tn, bk, pvo, sro, a0_mid, k1r, xsr, rhsr, wr = c
+    base = i * row
+    k1 = base + k1r
+    for comp in range(n):
+        work[k1 + comp] = hist[bk, i, H_XDR, comp]
+    if method == 0:
+        # classical RK4 on the dense history
+        fo = base + rhsr
+        xso = base + xsr
+        t = tn + 0.5 * dt
+        _env_rhs(
+            t, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo, base + wr, jac0, pvo, ec
+        )
+        ctx = (i, k, n, hist, sigs, sw, pi, pf, G, pvo, work, base + wr, jac0)
+        for comp in range(n):
+            work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + comp]
+        _stage(ctx, t, a0_mid, fo, xso, k1 + n, nonlinear)
+        for comp in range(n):
+            work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + n + comp]
+        _stage(ctx, t, a0_mid, fo, xso, k1 + 2 * n, nonlinear)
 
 
 @_hot
@@ -95,7 +129,7 @@ def _group_midpoint(
     lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI
 ):
     """Phase 1 of `_step_group`: pv and the delayed times deciding sides (s_ref) at the
-    midpoint, the lookups there, RK4's k1, k2 and k3."""
+    midpoint, the lookups there, RK4's k1, k2 and k3 (`_midpoint_sub_env`)."""
     (
         n,
         p,
@@ -129,84 +163,56 @@ def _group_midpoint(
     if method == 0:
         _shared_lookups(tn + 0.5 * dt, k, pi, pf, G, pvo, sro, go_mid, GI, gio_mid)
     ec = _rhs_constants(pi, go_mid, gio_mid)
-    for i in range(lo, hi):
-        if gid[i] != g:
-            continue
-        base = i * row
-        k1 = base + k1r
+    c = (n, dt, tn, bk, pvo, sro, a0_mid, k1r, xsr, rhsr, wr)
+    if has_nonlinear(pi):
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _midpoint_sub_env(
+                    i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, True
+                )
+    else:
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _midpoint_sub_env(
+                    i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, False
+                )
+
+
+@_hot_inline
+def _end_sub_env(i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, nonlinear):
+    """Phase 2 for sub-env i: F at the end of the step, k4, x_k+1 and its left derivative.
+    c: (n, dt, tn, bk, pvo, sro, a0, k1r, xsr, x1r, dxlr, rhsr, wr) of `_group_offsets`; a
+    constant `nonlinear` as in `_midpoint_sub_env`."""
+    n, dt, tn, bk, pvo, sro, a0_end, k1r, xsr, x1r, dxlr, rhsr, wr = c
+    base = i * row
+    k1 = base + k1r
+    fo = base + rhsr
+    xso = base + xsr
+    x1 = base + x1r
+    t = tn + dt
+    _env_rhs(t, i, k, hist, sigs, i * sw, pi, pf, G, sro, GI, work, fo, base + wr, jac0, pvo, ec)
+    ctx = (i, k, n, hist, sigs, sw, pi, pf, G, pvo, work, base + wr, jac0)
+    if method == 0:
         for comp in range(n):
-            work[k1 + comp] = hist[bk, i, H_XDR, comp]
-        if method == 0:
-            # classical RK4 on the dense history
-            fo = base + rhsr
-            xso = base + xsr
-            _env_rhs(
-                tn + 0.5 * dt,
-                i,
-                k,
-                hist,
-                sigs,
-                i * sw,
-                pi,
-                pf,
-                G,
-                sro,
-                GI,
-                work,
-                fo,
-                base + wr,
-                jac0,
-                pvo,
-                ec,
+            work[xso + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + 2 * n + comp]
+        _stage(ctx, t, a0_end, fo, xso, k1 + 3 * n, nonlinear)
+        for comp in range(n):
+            work[x1 + comp] = hist[bk, i, H_X, comp] + dt * _SIXTH * (
+                work[k1 + comp]
+                + 2.0 * work[k1 + n + comp]
+                + 2.0 * work[k1 + 2 * n + comp]
+                + work[k1 + 3 * n + comp]
             )
-            nonlinear = has_nonlinear(pi)
-            for comp in range(n):
-                work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + comp]
-            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + n)
-            if nonlinear:
-                _stage_nonlinear(
-                    tn + 0.5 * dt,
-                    i,
-                    k,
-                    hist,
-                    sigs,
-                    sw,
-                    pi,
-                    pf,
-                    G,
-                    pvo,
-                    work,
-                    xso,
-                    k1 + n,
-                    base + wr,
-                    jac0,
-                )
-            for comp in range(n):
-                work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + n + comp]
-            _affine_apply(work, fo, G, a0_mid, n, xso, k1 + 2 * n)
-            if nonlinear:
-                _stage_nonlinear(
-                    tn + 0.5 * dt,
-                    i,
-                    k,
-                    hist,
-                    sigs,
-                    sw,
-                    pi,
-                    pf,
-                    G,
-                    pvo,
-                    work,
-                    xso,
-                    k1 + 2 * n,
-                    base + wr,
-                    jac0,
-                )
+    else:
+        for comp in range(n):
+            work[x1 + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + comp]
+    _stage(ctx, t, a0_end, fo, x1, base + dxlr, nonlinear)
 
 
 @_hot
 def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI):
-    """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative."""
+    """Phase 2: pv and the lookups at the end of the step, k4, x_k+1, its left derivative
+    (`_end_sub_env`)."""
     (
         n,
         p,
@@ -238,85 +244,19 @@ def _group_end(lo, hi, gid, g, k, theta, hist, sigs, sw, pi, pf, method, work, r
     param_values_at(tn + dt, pi, pf, theta, 0, False, G, pvo)
     _shared_lookups(tn + dt, k, pi, pf, G, pvo, sro, go_end, GI, gio_end)
     ec = _rhs_constants(pi, go_end, gio_end)
-    for i in range(lo, hi):
-        if gid[i] != g:
-            continue
-        base = i * row
-        k1 = base + k1r
-        fo = base + rhsr
-        xso = base + xsr
-        x1 = base + x1r
-        _env_rhs(
-            tn + dt,
-            i,
-            k,
-            hist,
-            sigs,
-            i * sw,
-            pi,
-            pf,
-            G,
-            sro,
-            GI,
-            work,
-            fo,
-            base + wr,
-            jac0,
-            pvo,
-            ec,
-        )
-        nonlinear = has_nonlinear(pi)
-        if method == 0:
-            for comp in range(n):
-                work[xso + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + 2 * n + comp]
-            _affine_apply(work, fo, G, a0_end, n, xso, k1 + 3 * n)
-            if nonlinear:
-                _stage_nonlinear(
-                    tn + dt,
-                    i,
-                    k,
-                    hist,
-                    sigs,
-                    sw,
-                    pi,
-                    pf,
-                    G,
-                    pvo,
-                    work,
-                    xso,
-                    k1 + 3 * n,
-                    base + wr,
-                    jac0,
+    c = (n, dt, tn, bk, pvo, sro, a0_end, k1r, xsr, x1r, dxlr, rhsr, wr)
+    if has_nonlinear(pi):
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _end_sub_env(
+                    i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, True
                 )
-            for comp in range(n):
-                work[x1 + comp] = hist[bk, i, H_X, comp] + dt * _SIXTH * (
-                    work[k1 + comp]
-                    + 2.0 * work[k1 + n + comp]
-                    + 2.0 * work[k1 + 2 * n + comp]
-                    + work[k1 + 3 * n + comp]
+    else:
+        for i in range(lo, hi):
+            if gid[i] == g:
+                _end_sub_env(
+                    i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G, GI, False
                 )
-        else:
-            for comp in range(n):
-                work[x1 + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + comp]
-        _affine_apply(work, fo, G, a0_end, n, x1, base + dxlr)
-        if nonlinear:
-            _stage_nonlinear(
-                tn + dt,
-                i,
-                k,
-                hist,
-                sigs,
-                sw,
-                pi,
-                pf,
-                G,
-                pvo,
-                work,
-                x1,
-                base + dxlr,
-                base + wr,
-                jac0,
-            )
 
 
 @_hot

@@ -84,7 +84,7 @@ def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, GI, r
     list (`_residual_entries`): the sum `_env_residual_rhs` computes, in the same order; rc
     is `_residual_constants`."""
     n = rc[0]
-    (sx_o, w_o, past_o, sw_o, mode_o, a_o, b_o, resf, resi, forcing, fa0) = rc[17:]
+    (sx_o, w_o, past_o, sw_o, mode_o, a_o, b_o, resf, resi, forcing, fa0) = rc[17:28]
     span = 7 + 2 * n
     for j in range(n):
         work[fo + j] = 0.0
@@ -189,6 +189,7 @@ def _residual_constants(pi, pf, go, gio):
         resi,
         _dim(pi, D_FORC) == 1,
         _fseg(pi, FS_FAMP),
+        has_nonlinear(pi),
     )
 
 
@@ -263,7 +264,7 @@ def _observe_residual(
             base + owno,
         )
     _affine_apply(work, rhso, work, rhso + n, n, xso, fo)
-    if has_nonlinear(pi):  # model (23): the generated part, at the estimate
+    if rc[28]:  # model (23): the generated part, at the estimate
         nonlinear_add(
             t,
             work,
