@@ -128,9 +128,16 @@ class Plant:
 
     # -- episode control -----------------------------------------------------------------
 
+    def __getstate__(self) -> dict:
+        # the compiled stepper by name: a pickled numba dispatcher would recompile, uncached
+        state = dict(self.__dict__)
+        state["_step"] = state["_step"] is core.step_envs_parallel
+        return state
+
     def __setstate__(self, state: dict) -> None:
         # an unpickled plant (another process): the generated code's addresses are this one's
         self.__dict__.update(state)
+        self._step = core.step_envs_parallel if state["_step"] else core.step_envs
         core.refresh_nonlinear(self.pi, self.scenario)
 
     def reset(self, rngs, mask: np.ndarray | None = None) -> np.ndarray:
