@@ -115,13 +115,6 @@ def nonlinear_scratch(states: int, inputs: int, lookups: int, params: int) -> in
     return 2 * lookups + states * params + 2 * max(states, inputs, 1)
 
 
-@_hot_inline
-def nonlinear_delay(pi, lookup, t, pv, pvo):
-    """d_l(t, p): the delay of lookup l of the generated code, p = pv[pvo:]."""
-    nl = _iseg(pi, IS_NL)
-    return _call_delay(pi[nl + NL_ADDR_DELAY], lookup, t, _ptr(pv, pvo))
-
-
 @_hot
 def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, want_jac, work, wo):
     """f[fo:fo+n] += the generated f(t, x, y, p) at the stage state xs[xo:xo+n], p = pv[pvo:]
