@@ -23,14 +23,12 @@ comments.
 
 from __future__ import annotations
 
-import hashlib
-from dataclasses import dataclass
-
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-#: bumped when the generated source changes for the same structure (a new cache key)
-GENERATOR_VERSION = 1
+from .structure import Structure, index_params, sealed
+
+__all__ = ["Structure", "generate_source", "index_params"]
 
 #: integer-valued numbers up to this size stay integers (x**10 is a product, not a pow call)
 _EXACT_INTEGER = 2**31
@@ -52,43 +50,6 @@ _BINARY = {
     "div": lambda a, b: a / b,
     "pow": lambda a, b: a**b,
 }
-
-
-@dataclass(frozen=True)
-class Structure:
-    """What the generated code depends on: the sizes and the expressions with parameters by
-    index (their values are arguments).
-
-    Attributes
-    ----------
-    states, inputs, params : int
-        n, p and P (the scenario's parameters, in order: ``pv``'s layout).
-    trees : tuple
-        f_j's parsed tree per state, parameters as ``("param", index)``.
-    lookups : tuple
-        The distinct delayed values ``(kind, entry, delay tree)``, in order: y_0 ... y_{L-1}.
-    """
-
-    states: int
-    inputs: int
-    params: int
-    trees: tuple
-    lookups: tuple
-
-    @property
-    def key(self) -> str:
-        """A digest of the structure and the generator's version: the compiled code's name."""
-        text = repr((GENERATOR_VERSION, self.states, self.inputs, self.params, self.trees))
-        return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-
-def index_params(tree, index: dict[str, int]):
-    """`tree` with every ``("param", name)`` replaced by ``("param", index[name])``."""
-    if not isinstance(tree, tuple):
-        return tree
-    if tree[0] == "param":
-        return ("param", index[tree[1]])
-    return tuple(index_params(part, index) for part in tree)
 
 
 class _Builder:
@@ -246,4 +207,4 @@ def generate_source(structure: Structure, comments: tuple[str, ...] = ()) -> str
         '    rhs_callback = cfunc(_RHS, cache=True, error_model="numpy")(rhs)',
         "",
     ]
-    return "\n".join(head + body + rhs + tail)
+    return sealed("\n".join(head + body + rhs + tail))

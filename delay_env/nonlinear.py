@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .codegen import Structure, index_params
 from .expressions import evaluate, lookups, params_used, parse_expression, to_text
+from .structure import Structure, index_params
 
 __all__ = [
     "NonlinearModel",

@@ -26,10 +26,11 @@ RECORDED_ENV_ID = "delay_env/Recorded-v0"
 def make_env(scenario=None, data=None, **kwargs) -> gym.Env:
     """`RecordedEnv` for data (``data=`` or a model with ``[data]``), else `DelayIdEnv`."""
     from .env import DelayIdEnv, resolve_scenario
-    from .recorded_env import RecordedEnv
 
     sc = resolve_scenario(scenario)
     if data is not None or sc.data is not None:
+        from .recorded_env import RecordedEnv  # reads files with pandas: only for data
+
         return RecordedEnv(sc, data, **kwargs)
     return DelayIdEnv(sc, **kwargs)
 
@@ -37,11 +38,12 @@ def make_env(scenario=None, data=None, **kwargs) -> gym.Env:
 def make_vector_env(num_envs: int = 1, scenario=None, data=None, **kwargs):
     """`RecordedVectorEnv` for data, else `DelayIdVectorEnv` (as `make_env`)."""
     from .env import resolve_scenario
-    from .recorded_env import RecordedVectorEnv
     from .vector_env import DelayIdVectorEnv
 
     sc = resolve_scenario(scenario)
     if data is not None or sc.data is not None:
+        from .recorded_env import RecordedVectorEnv
+
         return RecordedVectorEnv(num_envs, sc, data, **kwargs)
     return DelayIdVectorEnv(num_envs, sc, **kwargs)
 

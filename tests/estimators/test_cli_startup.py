@@ -134,3 +134,26 @@ def test_gym_make_after_a_lazy_import(first, second):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["DelayIdEnv", "DelayIdVectorEnv"]
+
+
+def test_a_simulated_env_imports_no_file_reader_or_code_generator():
+    """An env of a simulated linear scenario (make, reset, a step; single and vector) imports
+    neither pandas (the recorded-data readers) nor sympy (the nonlinear code generator): each
+    costs about a second before the first step."""
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys, numpy as np, gymnasium as gym, delay_env\n"
+            "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
+            "env.reset(seed=0); env.step(np.array([1.0]))\n"
+            "venv = gym.make_vec('delay_env/Example2-v0', num_envs=2)\n"
+            "venv.reset(seed=0); venv.step(np.tile([1.8, 2.7], (2, 1)))\n"
+            "print(sorted(m for m in ('sympy', 'pandas') if m in sys.modules))",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
