@@ -1,10 +1,11 @@
 """The generated right-hand side compiled and cached: one module per structure on disk.
 
 `compile_structure` writes the source of `delay_env.codegen.generate_source` to
-``<cache>/rhs_<key>.py`` (the key a digest of the structure), imports it, and numba compiles its
-two C callbacks, caching the machine code next to it (numba's own cache, ``cache=True``). A
-structure seen before in this process costs nothing; one seen before on this machine loads from
-numba's cache in milliseconds; a new one compiles in a second or two.
+``<cache>/rhs_<key>.py`` (the key a digest of the structure) unless a whole one is there already
+(then sympy is not even imported), imports it, and numba compiles its two C callbacks, caching
+the machine code next to it (numba's own cache, ``cache=True``). A structure seen before in this
+process costs nothing; one seen before on this machine loads from numba's cache in
+milliseconds; a new one compiles in a second or two.
 
 The cache directory is ``$DELAY_ID_CACHE_DIR`` when set, else ``$XDG_CACHE_HOME/delay-id`` or
 ``~/.cache/delay-id``, with a ``generated`` folder inside. When it cannot be written, a
@@ -26,7 +27,7 @@ from pathlib import Path
 import numba as nb
 
 from .callbacks import PYTHON_CALLBACKS
-from .codegen import Structure, generate_source
+from .structure import Structure, unsealed
 
 #: environment variable naming the cache directory
 CACHE_ENV = "DELAY_ID_CACHE_DIR"
@@ -111,14 +112,27 @@ def _write_once(path: Path, source: str) -> None:
     os.replace(tmp, path)
 
 
+def _cached_source(path: Path) -> str | None:
+    """The module generated earlier at `path`, or None when there is none or it is not whole
+    (its last line holds the digest of the others: `delay_env.structure.sealed`)."""
+    try:
+        return unsealed(path.read_text())
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
 def compile_structure(structure: Structure, comments: tuple[str, ...] = ()) -> CompiledRHS:
     """The compiled code of `structure` (generated, written and compiled on first use)."""
     key = structure.key
     if key in _COMPILED:
         return _COMPILED[key]
-    source = generate_source(structure, comments)
     path = _writable_dir() / f"rhs_{key}.py"
-    _write_once(path, source)
+    source = _cached_source(path)
+    if source is None:
+        from .codegen import generate_source  # sympy: only to generate new code
+
+        source = generate_source(structure, comments)
+        _write_once(path, source)
     start = time.perf_counter()
     name = f"delay_env_generated_rhs_{key}"
     spec = importlib.util.spec_from_file_location(name, path)

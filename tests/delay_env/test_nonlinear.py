@@ -205,17 +205,43 @@ print(repr(float(obs["x"][0])), repr(float(info["residual"][0])))
 """
 
 
+SYMPY_LOADED = "import sys\nprint('sympy' in sys.modules)\n"
+
+
 def test_a_second_process_loads_the_cached_code_without_rewriting_it(tmp_path):
+    """...nor generating it again: sympy is not even imported."""
     cache = str(tmp_path / "cache")
-    first = run_python(EPISODE, **{CACHE_ENV: cache})
+    first = run_python(EPISODE + SYMPY_LOADED, **{CACHE_ENV: cache})
     assert first.returncode == 0, first.stderr
     (generated,) = (tmp_path / "cache" / "generated").glob("rhs_*.py")
     stamp = generated.stat().st_mtime_ns
-    second = run_python(EPISODE, **{CACHE_ENV: cache})
+    second = run_python(EPISODE + SYMPY_LOADED, **{CACHE_ENV: cache})
     assert second.returncode == 0, second.stderr
-    assert second.stdout == first.stdout
+    assert first.stdout.split()[-1] == "True" and second.stdout.split()[-1] == "False"
+    assert second.stdout.split()[:-1] == first.stdout.split()[:-1]
     assert generated.stat().st_mtime_ns == stamp
     assert list((tmp_path / "cache" / "generated").rglob("*.nbi")), "numba cached nothing"
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [lambda text: text[: len(text) // 2], lambda text: text.replace("pv[", "pv[1 + ", 1)],
+    ids=["cut short", "edited"],
+)
+def test_a_damaged_cached_module_is_generated_again(tmp_path, monkeypatch, damage):
+    """A cached module is used only when its last line's digest matches the rest."""
+    from delay_env import compiled_rhs
+    from delay_env.codegen import generate_source
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    model = load_scenario("hutchinson").nonlinear
+    path = compiled_rhs._writable_dir() / f"rhs_{model.structure.key}.py"
+    want = generate_source(model.structure, model.readable())
+    path.write_text(damage(want))
+    assert compiled_rhs._cached_source(path) is None
+    monkeypatch.setattr(compiled_rhs, "_COMPILED", {})
+    compiled = compile_structure(model.structure, model.readable())
+    assert compiled.source == want and path.read_text() == want
 
 
 def test_plain_python_under_numba_disable_jit_gives_the_compiled_numbers(tmp_path):
