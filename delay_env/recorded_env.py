@@ -105,8 +105,8 @@ def _step_histories(idx, ks, xs, slopes, thetas, hist, sigs, pi, pf, out, work):
     n = xs.shape[1]
     U = thetas.shape[1]
     width = sigs.shape[1]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(core._dim(pi, core.D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(core.packed_dim(pi, core.D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, max(U, 1)))
     sflat = sigs.reshape(-1)

@@ -19,14 +19,14 @@ from delay_env.core import (
     FS_FAMP,
     FS_FW,
     IS_P2COL,
-    _dim,
-    _fseg,
-    _iseg,
+    float_segment,
     history_prefix_at,
     history_push_at,
     history_value_at,
     input_prefix_at,
     input_value_at,
+    int_segment,
+    packed_dim,
     param_values_at,
     residual_and_jacobian_at,
     term_segments,
@@ -53,14 +53,14 @@ def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, ja
     and d Delta~ / d a = -c int_0^t y(xi - h) dxi for an entry c*a of A or B.
     The integrals are prefix sums of the history (O(1) per step). theta = th[tho:tho+U], the
     packed input sig[so:], x0 (n,) the known x(0), scratch work[wo:] of 8 (n + p) floats."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    T = _dim(pi, D_T)
-    U = _dim(pi, D_U)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    T = packed_dim(pi, D_T)
+    U = packed_dim(pi, D_U)
     param_values_at(t, pi, pf, th, tho, True, pv, 0)
-    M = _dim(pi, core.D_M)
+    M = packed_dim(pi, core.D_M)
     tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
-    p2c0 = _iseg(pi, IS_P2COL)
+    p2c0 = int_segment(pi, IS_P2COL)
     w = n + p
     ps0 = wo  # P0 at t - d (x then u) at work[ps0:], P1 at work[ps1:]
     ps1 = wo + w
@@ -120,9 +120,9 @@ def integral_residual(t, k, hist, i, sig, so, pi, pf, th, tho, x0, pv, delta, ja
                 cold = pi[p2c0 + didx]
                 if cold >= 0:
                     jac[j, cold] += ftilde  # (57)
-    if _dim(pi, core.D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
-        fw0 = _fseg(pi, FS_FW)
+    if packed_dim(pi, core.D_FORC) == 1:
+        fa0 = float_segment(pi, FS_FAMP)
+        fw0 = float_segment(pi, FS_FW)
         om, ph = pf[fw0], pf[fw0 + 1]
         wint = (math.cos(ph) - math.cos(om * t + ph)) / om if om != 0.0 else math.sin(ph) * t
         for j in range(n):
@@ -408,7 +408,7 @@ def _switching_function_at(k, i, model, est, eo, at, pv, delta, jac):
     hist, sflat, pi, pf, dt, wflat, _ = model
     xo, so, wo = at
     n = delta.shape[0]
-    M = _dim(pi, core.D_M)
+    M = packed_dim(pi, core.D_M)
     for a in range(n):
         wflat[xo + n + a] = hist[k % M, i, 2, a]  # the observed x' at t_k
     # (32): Delta = x' - sum_i [A_i x(t - h_i) + B_i u(t - h_i)] - W;  (35): g_i = d Delta / d h_i
@@ -591,7 +591,7 @@ def _update_sub_envs(
     law = stepping[0]
     q, coef_d, coef_s, edge_d, edge_s, fit = differentiator
     N, n = x_obs.shape
-    M = _dim(pi, core.D_M)
+    M = packed_dim(pi, core.D_M)
     for i in range(N):
         k = kstep[i] + 1
         kstep[i] = k
@@ -680,7 +680,7 @@ def sliding_mode_update(
         return bad
     N, n = x_obs.shape
     U = theta.shape[1]
-    scratch, stacked = _law_buffers(n, U, _dim(pi, core.D_P_), samples, spacing)
+    scratch, stacked = _law_buffers(n, U, packed_dim(pi, core.D_P_), samples, spacing)
     # flat buffers and offsets: no array views per sub-env; the tuples group the arguments of
     # the law steps
     wflat = work.reshape(-1)
@@ -736,8 +736,8 @@ def integral_residuals_along(ks, hist, sig, pi, pf, theta, x0, out, out_jac, wor
     span between them (`estimators.uncertainty`)."""
     n = out.shape[1]
     U = theta.shape[0]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, core.D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, core.D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, max(U, 1)))
     for a in range(ks.shape[0]):

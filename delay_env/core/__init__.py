@@ -48,6 +48,14 @@ group of one: it does the same arithmetic as a sub-env of any batch.
 - `steppers`: `reset_envs`, `step_envs`, `step_envs_parallel`.
 
 Every name is importable from `delay_env.core` itself.
+
+**For kernels built on the core** (the estimators' update laws, the recorded-data env): the
+packed plant is read through `packed_dim` (its ``D_*`` dimensions), `int_segment` and
+`float_segment` (where an ``IS_*`` / ``FS_*`` segment starts; the segments' contents are listed
+in `layout`), `term_segments`; the model through `param_values_at`, `plant_rhs`,
+`residual_and_jacobian_at` / `residual_and_jacobian`, `history_value_at`, `history_prefix_at`,
+`history_push_at`, `input_value_at` and `input_prefix_at`. Names with a leading underscore are
+the core's own.
 """
 
 from __future__ import annotations
@@ -129,11 +137,11 @@ from .layout import (
     NFS,
     NIS,
     OutputLayout,
-    _dim,
-    _fseg,
-    _iseg,
+    float_segment,
+    int_segment,
     output_columns,
     output_width,
+    packed_dim,
     rhs_scratch,
     shared_sizes,
 )
@@ -233,9 +241,9 @@ __all__ = [
     "NFS",
     "NIS",
     "OutputLayout",
-    "_dim",
-    "_fseg",
-    "_iseg",
+    "packed_dim",
+    "float_segment",
+    "int_segment",
     "add_forcing",
     "batch_outcome",
     "eval_at_times",

@@ -22,12 +22,12 @@ from .layout import (
     IS_EOFF,
     IS_P2COL,
     IS_TDIDX,
-    _dim,
-    _fseg,
-    _iseg,
     _row_layout,
     _shared_layout,
     _slot_offsets,
+    float_segment,
+    int_segment,
+    packed_dim,
 )
 from .nonlinear import has_nonlinear, nonlinear_add
 from .observe import _observe, _observe_constants, truth_values
@@ -46,11 +46,13 @@ def _group_offsets(pi, pf, k):
     (n, Tn, E, pvo, sro, sro_obs, go_mid, gio_mid, go_end, gio_end, go_obs, gio_obs, _, _) = (
         _shared_layout(pi)
     )
-    p = _dim(pi, D_P)
-    P = _dim(pi, D_P_)
-    M = _dim(pi, D_M)
-    dt = pf[_fseg(pi, FS_SCAL)]
-    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, ownr, rhsr = _row_layout(n, p, P, _dim(pi, D_T))
+    p = packed_dim(pi, D_P)
+    P = packed_dim(pi, D_P_)
+    M = packed_dim(pi, D_M)
+    dt = pf[float_segment(pi, FS_SCAL)]
+    pvr, _, sr2r, k1r, xsr, x1r, dxlr, dxrr, _, _, ownr, rhsr = _row_layout(
+        n, p, P, packed_dim(pi, D_T)
+    )
     return (
         n,
         p,
@@ -291,8 +293,8 @@ def _group_store(lo, hi, gid, g, k, theta, hist, kstep, sigs, sw, pi, pf, work, 
         wr,
         ownr,
     ) = _group_offsets(pi, pf, k)
-    M = _dim(pi, D_M)
-    jumps = p * _dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
+    M = packed_dim(pi, D_M)
+    jumps = p * packed_dim(pi, D_KJ) > 0  # input jumps are a sub-env's own: check each
     two_sided = _needs_two_sided(tn + dt, pi, pf, G, pvo, sigs, 0) if not jumps else False
     for i in range(lo, hi):
         if gid[i] != g:
@@ -374,19 +376,19 @@ def _group_observe(
         wr,
         ownr,
     ) = _group_offsets(pi, pf, k)
-    U = _dim(pi, D_U)
+    U = packed_dim(pi, D_U)
     t = (k + 1) * dt
-    for r in range(max(_dim(pi, D_T) * n, 1)):
+    for r in range(max(packed_dim(pi, D_T) * n, 1)):
         G[sro_obs + r] = t + 1.0  # right limits, as the observed x'(t)
     _shared_lookups(t, k + 1, pi, pf, G, pvo, sro_obs, go_obs, GI, gio_obs)
     # the lookups at estimated delays, one tight loop over the sub-envs before the rest
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    eoff0 = _iseg(pi, IS_EOFF)
-    p2c0 = _iseg(pi, IS_P2COL)
+    tdidx0 = int_segment(pi, IS_TDIDX)
+    eoff0 = int_segment(pi, IS_EOFF)
+    p2c0 = int_segment(pi, IS_P2COL)
     span = 7 + 2 * n
-    sc = _fseg(pi, FS_SCAL)
-    lc = (_dim(pi, D_M), dt, pf[sc + 1], pf[sc + 4], pf[sc + 5])
-    for r in range(_dim(pi, D_T) * n):
+    sc = float_segment(pi, FS_SCAL)
+    lc = (packed_dim(pi, D_M), dt, pf[sc + 1], pf[sc + 4], pf[sc + 5])
+    for r in range(packed_dim(pi, D_T) * n):
         didx = pi[tdidx0 + r]
         if pi[eoff0 + r] == pi[eoff0 + r + 1] or didx < 0 or pi[p2c0 + didx] < 0:
             continue
@@ -394,14 +396,16 @@ def _group_observe(
         for i in range(lo, hi):
             if gid[i] == g:
                 _own_lookup(t, k + 1, theta[i * U + c], pi, pf, work, i * row + ownr + r * span, lc)
-    if p == 0 and _dim(pi, D_Q) == 0:
+    if p == 0 and packed_dim(pi, D_Q) == 0:
         _residual_entries(pi, pf, G, GI, go_obs, gio_obs)
     truth_o = _shared_layout(pi)[-2] - max(U, 1)
     truth_values(pi, pf, G, pvo, G, truth_o)
-    sw_obs = _slot_offsets(n, max(_dim(pi, D_T) * n, 1), max(_dim(pi, D_E), 1), go_obs, gio_obs)[6]
+    sw_obs = _slot_offsets(
+        n, max(packed_dim(pi, D_T) * n, 1), max(packed_dim(pi, D_E), 1), go_obs, gio_obs
+    )[6]
     nrow = 2 * n
     noise_row = ((k + 1) % block) * nrow
-    uor = _row_layout(n, p, _dim(pi, D_P_), _dim(pi, D_T))[9]
+    uor = _row_layout(n, p, packed_dim(pi, D_P_), packed_dim(pi, D_T))[9]
     oc = _observe_constants(pi, pf)
     rc = _residual_constants(pi, pf, go_obs, gio_obs)
     for i in range(lo, hi):

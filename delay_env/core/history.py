@@ -28,8 +28,8 @@ from .layout import (
     H_XDR,
     IS_DIMS,
     NIS,
-    _dim,
-    _fseg,
+    float_segment,
+    packed_dim,
 )
 from .packing import ring_length
 
@@ -77,10 +77,10 @@ def fill_past(
 @_hot_inline
 def _past_value(s, pi, pf, out, o):
     """x(s) at out[o:o+n] and x'(s) at out[o+n:o+2n] on the initial function (s <= 0)."""
-    n = _dim(pi, D_N)
-    npast = _dim(pi, D_NPAST)
-    pt0 = _fseg(pi, FS_PAST_T)
-    px0 = _fseg(pi, FS_PAST_X)
+    n = packed_dim(pi, D_N)
+    npast = packed_dim(pi, D_NPAST)
+    pt0 = float_segment(pi, FS_PAST_T)
+    px0 = float_segment(pi, FS_PAST_X)
     if npast == 0 or s <= pf[pt0]:
         for comp in range(n):
             out[o + comp] = pf[px0 + comp]
@@ -100,10 +100,10 @@ def _past_value(s, pi, pf, out, o):
 @_hot
 def _past_prefix(s, pi, pf, out, o0, o1):
     """int_0^s x at out[o0:] and int_0^s r x(r) dr at out[o1:] for s <= 0 (linear pieces)."""
-    n = _dim(pi, D_N)
-    npast = _dim(pi, D_NPAST)
-    pt0 = _fseg(pi, FS_PAST_T)
-    px0 = _fseg(pi, FS_PAST_X)
+    n = packed_dim(pi, D_N)
+    npast = packed_dim(pi, D_NPAST)
+    pt0 = float_segment(pi, FS_PAST_T)
+    px0 = float_segment(pi, FS_PAST_X)
     if npast == 0:
         for comp in range(n):
             c = pf[px0 + comp]
@@ -266,12 +266,12 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
 
     The initial function for s < 0; at |s| < tol the side of `s_ref` decides between the past
     (left) and x(0) (right); beyond t_k the last interval's cubic is extended."""
-    n = _dim(pi, D_N)
-    M = _dim(pi, D_M)
-    sc = _fseg(pi, FS_SCAL)
+    n = packed_dim(pi, D_N)
+    M = packed_dim(pi, D_M)
+    sc = float_segment(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
     if s < -tol or (s <= tol and s_ref < 0.0):
-        W = _dim(pi, D_PASTW)
+        W = packed_dim(pi, D_PASTW)
         if W > 0:
             _recorded_past_value(hist, i, min(s, 0.0), W, M, dt, pf[sc + 4], n, out, o, derivative)
         else:
@@ -295,7 +295,7 @@ def history_value_at(hist, i, k, s, s_ref, pi, pf, out, o, derivative=True):
 @_jit
 def history_value(hist, i, k, s, s_ref, pi, pf, xout, dxout):
     """x(s) and x'(s) into two (n,) arrays (see `history_value_at`)."""
-    n = _dim(pi, D_N)
+    n = packed_dim(pi, D_N)
     tmp = np.empty(2 * n)
     history_value_at(hist, i, k, s, s_ref, pi, pf, tmp, 0)
     for comp in range(n):
@@ -307,12 +307,12 @@ def history_value(hist, i, k, s, s_ref, pi, pf, xout, dxout):
 def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
     """P0(s) = int_0^s x at out[o0:] and P1(s) = int_0^s r x(r) dr at out[o1:], exact on the
     Hermite interpolant."""
-    n = _dim(pi, D_N)
-    M = _dim(pi, D_M)
-    sc = _fseg(pi, FS_SCAL)
+    n = packed_dim(pi, D_N)
+    M = packed_dim(pi, D_M)
+    sc = float_segment(pi, FS_SCAL)
     dt = pf[sc]
     if s < 0.0:
-        W = _dim(pi, D_PASTW)
+        W = packed_dim(pi, D_PASTW)
         if W > 0:
             _recorded_past_prefix(hist, i, s, W, M, dt, pf[sc + 4], n, out, o0, o1)
         else:
@@ -332,7 +332,7 @@ def history_prefix_at(hist, i, k, s, pi, pf, out, o0, o1):
 @_jit
 def history_prefix(hist, i, k, s, pi, pf, p0, p1):
     """P0(s) and P1(s) into two (n,) arrays (see `history_prefix_at`)."""
-    n = _dim(pi, D_N)
+    n = packed_dim(pi, D_N)
     tmp = np.empty(2 * n)
     history_prefix_at(hist, i, k, s, pi, pf, tmp, 0, n)
     for comp in range(n):
@@ -345,7 +345,18 @@ def _history_push_inline(hist, i, k, xs, xo, dls, dlo, drs, dro, pi, pf):
     """Store grid point k (time k*dt): x = xs[xo:], left and right derivatives dls[dlo:],
     drs[dro:]; k >= 1 extends the prefix integrals over [t_k-1, t_k] exactly (cubic Hermite)."""
     _history_push_sized(
-        hist, i, k, xs, xo, dls, dlo, drs, dro, _dim(pi, D_N), _dim(pi, D_M), pf[_fseg(pi, FS_SCAL)]
+        hist,
+        i,
+        k,
+        xs,
+        xo,
+        dls,
+        dlo,
+        drs,
+        dro,
+        packed_dim(pi, D_N),
+        packed_dim(pi, D_M),
+        pf[float_segment(pi, FS_SCAL)],
     )
 
 

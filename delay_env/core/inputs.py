@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .decorators import _hot, _hot_inline, _jit
-from .layout import D_KJ, D_KS, D_KT, D_P, D_UPAST, FS_SCAL, FS_UPAST, _dim, _fseg
+from .layout import D_KJ, D_KS, D_KT, D_P, D_UPAST, FS_SCAL, FS_UPAST, float_segment, packed_dim
 
 # --- input u(t) ------------------------------------------------------------------------
 # A packed input row (`InputSignal.pack`, `signal_width`) holds, per channel, a constant, sines
@@ -121,13 +121,13 @@ def _table_prefix(sig, cb, KT, s, t0, ts, inv_ts):
 def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
     """u(s) at out[o:o+p] and u'(s) at out[o+p:o+2p] (only if `derivative`) from the packed
     input sig[so:]; at a jump closer than tol, the side of s_ref."""
-    p = _dim(pi, D_P)
-    KS = _dim(pi, D_KS)
-    KJ = _dim(pi, D_KJ)
-    KT = _dim(pi, D_KT)
-    tol = pf[_fseg(pi, FS_SCAL) + 1]
-    if _dim(pi, D_UPAST) == 1 and (s < -tol or (s <= tol and s_ref < 0.0)):
-        up0 = _fseg(pi, FS_UPAST)
+    p = packed_dim(pi, D_P)
+    KS = packed_dim(pi, D_KS)
+    KJ = packed_dim(pi, D_KJ)
+    KT = packed_dim(pi, D_KT)
+    tol = pf[float_segment(pi, FS_SCAL) + 1]
+    if packed_dim(pi, D_UPAST) == 1 and (s < -tol or (s <= tol and s_ref < 0.0)):
+        up0 = float_segment(pi, FS_UPAST)
         for m in range(p):
             out[o + m] = pf[up0 + m]
             out[o + p + m] = 0.0
@@ -170,7 +170,7 @@ def input_value_at(sig, so, s, s_ref, pi, pf, out, o, derivative=True):
 @_jit
 def input_value(sig, s, s_ref, pi, pf, uout, duout):
     """u(s) and u'(s) into two (p,) arrays (see `input_value_at`)."""
-    p = _dim(pi, D_P)
+    p = packed_dim(pi, D_P)
     tmp = np.empty(2 * p)
     input_value_at(sig, 0, s, s_ref, pi, pf, tmp, 0)
     for m in range(p):
@@ -181,11 +181,11 @@ def input_value(sig, s, s_ref, pi, pf, uout, duout):
 @_hot
 def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
     """U0(s) = int_0^s u at out[o0:] and U1(s) = int_0^s r u(r) dr at out[o1:], closed form."""
-    p = _dim(pi, D_P)
-    KS = _dim(pi, D_KS)
-    KJ = _dim(pi, D_KJ)
-    KT = _dim(pi, D_KT)
-    has_past = _dim(pi, D_UPAST) == 1
+    p = packed_dim(pi, D_P)
+    KS = packed_dim(pi, D_KS)
+    KJ = packed_dim(pi, D_KJ)
+    KT = packed_dim(pi, D_KT)
+    has_past = packed_dim(pi, D_UPAST) == 1
     amp0 = so + p
     om0 = so + p + p * KS
     ph0 = so + p + 2 * p * KS
@@ -193,7 +193,7 @@ def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
     jv0 = jt0 + p * KJ
     for m in range(p):
         if has_past and s < 0.0:
-            c = pf[_fseg(pi, FS_UPAST) + m]
+            c = pf[float_segment(pi, FS_UPAST) + m]
             out[o0 + m] = c * s
             out[o1 + m] = 0.5 * c * s * s
             continue
@@ -252,7 +252,7 @@ def input_prefix_at(sig, so, s, pi, pf, out, o0, o1):
 @_jit
 def input_prefix(sig, s, pi, pf, p0, p1):
     """U0(s) and U1(s) into two (p,) arrays (see `input_prefix_at`)."""
-    p = _dim(pi, D_P)
+    p = packed_dim(pi, D_P)
     tmp = np.empty(2 * p)
     input_prefix_at(sig, 0, s, pi, pf, tmp, 0, p)
     for m in range(p):

@@ -8,10 +8,11 @@ a sub-env's work row and the scratch a group of sub-envs shares.
     pi = [offsets of IS_0 ... IS_18 | offsets of FS_0 ... FS_19 | IS_DIMS | IS_PKIND | ...]
     pf = [FS_SCAL | FS_PCOEF | ... | FS_INV_RANGE]
 
-so segment ``seg`` of ``pi`` starts at ``_iseg(pi, seg) == pi[seg]`` and segment ``seg`` of
-``pf`` at ``_fseg(pi, seg) == pi[NIS + seg]``. The segment ``IS_DIMS`` holds the sizes, read
-with ``_dim(pi, D_*)``. Sizes in the comments: n states, p inputs, T discrete terms, Q kernels,
-P parameters, U action columns, E and KE entries of the terms and of the kernels.
+so segment ``seg`` of ``pi`` starts at ``int_segment(pi, seg) == pi[seg]`` and segment ``seg``
+of ``pf`` at ``float_segment(pi, seg) == pi[NIS + seg]``. The segment ``IS_DIMS`` holds the
+sizes, read with ``packed_dim(pi, D_*)``. Sizes in the comments: n states, p inputs, T discrete
+terms, Q kernels, P parameters, U action columns, E and KE entries of the terms and of the
+kernels.
 
 **History.** ``hist`` is (rows, N, 5, n): ring point first, then sub-env, then the field
 ``H_X`` (x), ``H_XDL`` and ``H_XDR`` (left and right derivatives), ``H_P0`` and ``H_P1`` (the
@@ -149,7 +150,7 @@ def shared_sizes(pi):
     """(floats, ints) of the shared scratch `_step_batch` needs (`_shared_layout`, then the
     residual's entry list of `_residual_entries`)."""
     resf, resi = _residual_entry_offsets(pi)
-    E = max(_dim(pi, D_E), 1)
+    E = max(packed_dim(pi, D_E), 1)
     return resf + 2 * E, resi + 1 + 5 * E
 
 
@@ -165,13 +166,13 @@ def _shared_layout(pi):
     """Offsets in G and GI: (n, Tn, E, pv, the midpoint srefs, the observation's srefs
     (t + 1), the slots (float, int) of the midpoint, the end and the observation, the size of
     G (its last U floats the truth at the observation), the groups' grid points in GI)."""
-    n = _dim(pi, D_N)
-    Tn = max(_dim(pi, D_T) * n, 1)
-    E = max(_dim(pi, D_E), 1)
+    n = packed_dim(pi, D_N)
+    Tn = max(packed_dim(pi, D_T) * n, 1)
+    E = max(packed_dim(pi, D_E), 1)
     slot = Tn * (6 + 2 * n) + 2 * E + n * n + 1
     islot = 4 * Tn + 1 + 3 * E
     pvo = 0
-    sro = max(_dim(pi, D_P_), 1)
+    sro = max(packed_dim(pi, D_P_), 1)
     sro_obs = sro + Tn
     go_mid = sro_obs + Tn
     return (
@@ -187,7 +188,7 @@ def _shared_layout(pi):
         islot,
         go_mid + 2 * slot,
         2 * islot,
-        go_mid + 3 * slot + max(_dim(pi, D_U), 1),
+        go_mid + 3 * slot + max(packed_dim(pi, D_U), 1),
         3 * islot,
     )
 
@@ -230,9 +231,9 @@ class OutputLayout:
 @_hot
 def output_columns(pi):
     """Columns of a step's output row (`output_width` for packed arrays)."""
-    n = _dim(pi, D_N)
-    U = _dim(pi, D_U)
-    return 1 + 3 * n + 2 * _dim(pi, D_P) + U + n + U + 4
+    n = packed_dim(pi, D_N)
+    U = packed_dim(pi, D_U)
+    return 1 + 3 * n + 2 * packed_dim(pi, D_P) + U + n + U + 4
 
 
 @_hot
@@ -262,15 +263,18 @@ def _row_layout(n, p, P, T):
 
 
 @_hot_inline
-def _iseg(pi, seg):
+def int_segment(pi, seg):
+    """Where the int segment ``seg`` (an ``IS_*``) of the packed plant starts in ``pi``."""
     return pi[seg]
 
 
 @_hot_inline
-def _fseg(pi, seg):
+def float_segment(pi, seg):
+    """Where the float segment ``seg`` (an ``FS_*``) of the packed plant starts in ``pf``."""
     return pi[NIS + seg]
 
 
 @_hot_inline
-def _dim(pi, slot):
+def packed_dim(pi, slot):
+    """The packed plant's dimension ``slot`` (a ``D_*``: n, p, U, the number of terms ...)."""
     return pi[pi[IS_DIMS] + slot]

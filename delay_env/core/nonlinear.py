@@ -43,9 +43,9 @@ from .layout import (
     NL_ON,
     NL_P,
     NL_SCRATCH,
-    _dim,
-    _fseg,
-    _iseg,
+    float_segment,
+    int_segment,
+    packed_dim,
 )
 
 if nb.config.DISABLE_JIT:  # plain Python for debugging: views instead of pointers
@@ -106,7 +106,7 @@ else:
 @_hot_inline
 def has_nonlinear(pi):
     """Whether the scenario has an ``rhs`` (the generated part of the right-hand side)."""
-    return pi[_iseg(pi, IS_NL) + NL_ON] == 1
+    return pi[int_segment(pi, IS_NL) + NL_ON] == 1
 
 
 def nonlinear_scratch(states: int, inputs: int, lookups: int, params: int) -> int:
@@ -124,12 +124,12 @@ def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, w
     the side of s + (k + 1/2) dt - t at a discontinuity, the step's midpoint delayed time for a
     constant delay, as the linear terms' s_ref. work[wo:] is the right-hand side's scratch
     (`rhs_scratch`); this uses `nonlinear_scratch` floats from its NL_SCRATCH offset."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    nl = _iseg(pi, IS_NL)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    nl = int_segment(pi, IS_NL)
     L = pi[nl + NL_L]
     P = pi[nl + NL_P]
-    dt = pf[_fseg(pi, FS_SCAL)]
+    dt = pf[float_segment(pi, FS_SCAL)]
     shift = (k + 0.5) * dt - t
     yo = wo + pi[nl + NL_SCRATCH]
     ydo = yo + L
@@ -160,8 +160,8 @@ def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, w
         1 if want_jac else 0,
     )
     if want_jac:
-        U = _dim(pi, D_U)
-        p2c0 = _iseg(pi, IS_P2COL)
+        U = packed_dim(pi, D_U)
+        p2c0 = int_segment(pi, IS_P2COL)
         for kp in range(P):
             c = pi[p2c0 + kp]
             if c < 0 or c >= U:
@@ -174,7 +174,7 @@ def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, w
 def nonlinear_delays_near(t, tol, pi, pv, pvo, sig, so, jt0, jumps):
     """Whether some delayed value of the generated part lies within tol of a jump at time t:
     x's at 0, or one of the input's `jumps` jump times sig[jt0:] (then x'(t-) != x'(t+))."""
-    nl = _iseg(pi, IS_NL)
+    nl = int_segment(pi, IS_NL)
     L = pi[nl + NL_L]
     for lk in range(L):
         s = t - _call_delay(pi[nl + NL_ADDR_DELAY], lk, t, _ptr(pv, pvo))

@@ -32,10 +32,10 @@ from .layout import (
     IS_KGRID,
     IS_KTHETA,
     IS_KWOFF,
-    _dim,
-    _fseg,
-    _iseg,
+    float_segment,
+    int_segment,
     output_columns,
+    packed_dim,
 )
 
 
@@ -43,16 +43,16 @@ from .layout import (
 def truth_values(pi, pf, pv, pvo, dst, do):
     """dst[do:do+U] = the truth of each action column: its parameter's value in pv[pvo:] (the
     values at the time of interest), or the true kernel weight at its grid point."""
-    U = _dim(pi, D_U)
-    ck0 = _iseg(pi, IS_COLKIND)
-    cr0 = _iseg(pi, IS_COLREF)
-    kth0 = _iseg(pi, IS_KTHETA)
-    kgrid0 = _iseg(pi, IS_KGRID)
-    lo0 = _fseg(pi, FS_KLO)
-    hi0 = _fseg(pi, FS_KHI)
-    kwoff0 = _iseg(pi, IS_KWOFF)
-    kxi0 = _fseg(pi, FS_KW_XI)
-    kv0 = _fseg(pi, FS_KW_V)
+    U = packed_dim(pi, D_U)
+    ck0 = int_segment(pi, IS_COLKIND)
+    cr0 = int_segment(pi, IS_COLREF)
+    kth0 = int_segment(pi, IS_KTHETA)
+    kgrid0 = int_segment(pi, IS_KGRID)
+    lo0 = float_segment(pi, FS_KLO)
+    hi0 = float_segment(pi, FS_KHI)
+    kwoff0 = int_segment(pi, IS_KWOFF)
+    kxi0 = float_segment(pi, FS_KW_XI)
+    kv0 = float_segment(pi, FS_KW_V)
     for c in range(U):
         if pi[ck0 + c] == 0:
             dst[do + c] = pv[pvo + pi[cr0 + c]]
@@ -79,17 +79,17 @@ def truth_values(pi, pf, pv, pvo, dst, do):
 def _observe_constants(pi, pf):
     """What `_observe` reads of the scenario, read once per batch: (n, p, U, has forcing,
     forcing amplitudes' offset, dt, noise std, divergence bound, ring length)."""
-    sc = _fseg(pi, FS_SCAL)
+    sc = float_segment(pi, FS_SCAL)
     return (
-        _dim(pi, D_N),
-        _dim(pi, D_P),
-        _dim(pi, D_U),
-        _dim(pi, D_FORC) == 1,
-        _fseg(pi, FS_FAMP),
+        packed_dim(pi, D_N),
+        packed_dim(pi, D_P),
+        packed_dim(pi, D_U),
+        packed_dim(pi, D_FORC) == 1,
+        float_segment(pi, FS_FAMP),
         pf[sc],
         pf[sc + 2],
         pf[sc + 3],
-        _dim(pi, D_M),
+        packed_dim(pi, D_M),
     )
 
 
@@ -147,10 +147,10 @@ def _validate(mask, theta, pi, pf, out):
     """Mark the first bad action of each sub-env in out (code 1: not finite, 2: out of
     bounds); True when any is bad."""
     N = mask.shape[0]
-    U = _dim(pi, D_U)
+    U = packed_dim(pi, D_U)
     code_col = out.shape[1] - 2
-    low0 = _fseg(pi, FS_LOW)
-    high0 = _fseg(pi, FS_HIGH)
+    low0 = float_segment(pi, FS_LOW)
+    high0 = float_segment(pi, FS_HIGH)
     bad = False
     for i in range(N):
         if not mask[i]:

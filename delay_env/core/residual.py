@@ -26,12 +26,12 @@ from .layout import (
     H_X,
     H_XDR,
     IS_P2COL,
-    _dim,
-    _fseg,
-    _iseg,
     _residual_entry_offsets,
     _row_layout,
     _slot_offsets,
+    float_segment,
+    int_segment,
+    packed_dim,
 )
 from .nonlinear import has_nonlinear, nonlinear_add
 from .rhs import (
@@ -52,13 +52,13 @@ def _residual_entries(pi, pf, G, GI, go, gio):
     (value with the true parameters, coefficient) in G; kind 0: delayed state at a delay
     every sub-env shares (the lookups of slot go, gio), 1: the state itself (A0), 2: at a
     delay of the sub-env's own (`_own_lookup`)."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
     resf, resi = _residual_entry_offsets(pi)
-    val_o = _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)[4]
+    val_o = _slot_offsets(n, max(T * n, 1), max(packed_dim(pi, D_E), 1), go, gio)[4]
     mode_o = gio
     tdidx0, _, eoff0, ecol0, _, eidx0, ec0 = term_segments(pi)
-    p2c0 = _iseg(pi, IS_P2COL)
+    p2c0 = int_segment(pi, IS_P2COL)
     count = 0
     for r in range(T * n):
         didx = pi[tdidx0 + r]
@@ -148,15 +148,15 @@ def _env_residual_entries(i, hist, pi, pf, th, tho, work, fo, ao, owno, G, GI, r
 def _residual_constants(pi, pf, go, gio):
     """What `_observe_residual` and `_env_residual_entries` read of the scenario and of the
     shared layout (slot go, gio), read once per batch."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    P = _dim(pi, D_P_)
-    T = _dim(pi, D_T)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    U = packed_dim(pi, D_U)
+    P = packed_dim(pi, D_P_)
+    T = packed_dim(pi, D_T)
     pvr, _, _, _, xsr, _, _, _, fr, _, ownr, rhsr = _row_layout(n, p, P, T)
-    sc = _fseg(pi, FS_SCAL)
+    sc = float_segment(pi, FS_SCAL)
     (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio
+        n, max(T * n, 1), max(packed_dim(pi, D_E), 1), go, gio
     )
     resf, resi = _residual_entry_offsets(pi)
     truth0 = 1 + 3 * n + 2 * p
@@ -165,11 +165,11 @@ def _residual_constants(pi, pf, go, gio):
         p,
         U,
         P,
-        p == 0 and _dim(pi, D_Q) == 0 and not has_nonlinear(pi),
-        _dim(pi, D_M),
+        p == 0 and packed_dim(pi, D_Q) == 0 and not has_nonlinear(pi),
+        packed_dim(pi, D_M),
         pf[sc],
         pf[sc + 6],
-        _fseg(pi, FS_INV_RANGE),
+        float_segment(pi, FS_INV_RANGE),
         pvr,
         xsr,
         fr,
@@ -187,8 +187,8 @@ def _residual_constants(pi, pf, go, gio):
         b_o,
         resf,
         resi,
-        _dim(pi, D_FORC) == 1,
-        _fseg(pi, FS_FAMP),
+        packed_dim(pi, D_FORC) == 1,
+        float_segment(pi, FS_FAMP),
         has_nonlinear(pi),
     )
 
@@ -306,14 +306,14 @@ def _env_residual_rhs(
     The model's sum as in `_env_rhs`; a (term, row) r whose delay is estimated takes its
     lookup from work[owno + r * (7 + 2n):] (`_own_lookup`), the others the lookups shared at
     t with s_ref = t + 1 (`_shared_lookups` slot at go, gio)."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    T = _dim(pi, D_T)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    T = packed_dim(pi, D_T)
     (s_o, sx_o, w_o, past_o, _, _, sw_o, mode_o, a_o, b_o, _, _, _) = _slot_offsets(
-        n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio
+        n, max(T * n, 1), max(packed_dim(pi, D_E), 1), go, gio
     )
     tdidx0, _, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
-    p2c0 = _iseg(pi, IS_P2COL)
+    p2c0 = int_segment(pi, IS_P2COL)
     ud = wo + 2 * n
     span = 7 + 2 * n
     for j in range(n):
@@ -360,7 +360,7 @@ def _env_residual_rhs(
                         hist, i, col, mode, a, b, h00, h10, h01, h11, lookups, past, sx
                     )
         work[fo + j] = acc
-    if _dim(pi, D_Q) > 0:
+    if packed_dim(pi, D_Q) > 0:
         _kernels_rhs(
             t,
             hist,
@@ -382,8 +382,8 @@ def _env_residual_rhs(
             work,
             wo + 2 * (n + p),
         )
-    if _dim(pi, D_FORC) == 1:
-        fa0 = _fseg(pi, FS_FAMP)
+    if packed_dim(pi, D_FORC) == 1:
+        fa0 = float_segment(pi, FS_FAMP)
         sw = G[sw_o]
         for j in range(n):
             work[fo + j] += pf[fa0 + j] * sw
@@ -400,10 +400,10 @@ def residual_and_jacobian_at(
     differentiated); pv (P,) scratch; delta (n,) and jac (n, U) outputs; work[wo:] scratch of
     ``T*n + 2n + work_size`` floats. Lookups take right limits at discontinuities, like the
     observed x'(t)."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    U = _dim(pi, D_U)
-    M = _dim(pi, D_M)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
+    U = packed_dim(pi, D_U)
+    M = packed_dim(pi, D_M)
     param_values_at(t, pi, pf, th, tho, True, pv, 0)
     sro = wo
     fo = wo + max(T * n, 1)
@@ -457,12 +457,12 @@ def residual_and_jacobian(t, k, hist, i, sig, pi, pf, theta, xdot, pv, delta, ja
 def eval_at_times(ks, hist, sig, pi, pf, theta, last, out_f, out_jac, work):
     """f(t_k, theta) (len(ks), n) and d f/d theta (len(ks), n, U) along a stored trajectory of
     sub-env 0 whose last grid point is `last` (the history must hold the whole trajectory)."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    P = _dim(pi, D_P_)
-    M = _dim(pi, D_M)
-    U = _dim(pi, D_U)
-    dt = pf[_fseg(pi, FS_SCAL)]
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
+    P = packed_dim(pi, D_P_)
+    M = packed_dim(pi, D_M)
+    U = packed_dim(pi, D_U)
+    dt = pf[float_segment(pi, FS_SCAL)]
     pv = np.empty(max(P, 1))
     sro = 0
     fo = max(T * n, 1)
@@ -515,10 +515,10 @@ def residuals_of_actions(k, hist, i, sig, pi, pf, thetas, xdot, out, work):
     history, compared with the derivative xdot (n,); out (A, n), work scratch of
     ``T*n + 2n + work_size`` floats. A recorded environment's switching function at the
     actions of the sub-envs that step through the same data."""
-    n = _dim(pi, D_N)
-    U = _dim(pi, D_U)
-    dt = pf[_fseg(pi, FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    n = packed_dim(pi, D_N)
+    U = packed_dim(pi, D_U)
+    dt = pf[float_segment(pi, FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, max(U, 1)))
     for a in range(thetas.shape[0]):

@@ -56,10 +56,10 @@ from .layout import (
     IS_PKIND,
     IS_PTOFF,
     IS_TDIDX,
-    _dim,
-    _fseg,
-    _iseg,
     _row_layout,
+    float_segment,
+    int_segment,
+    packed_dim,
     rhs_scratch,
 )
 from .nonlinear import has_nonlinear, nonlinear_add, nonlinear_delays_near, nonlinear_scratch
@@ -70,12 +70,12 @@ from .packing import kernel_points
 def param_values_at(t, pi, pf, th, tho, use_theta, pv, pvo):
     """pv[pvo + k] = value of parameter k at time t; th[tho + c] overrides the parameter of
     action column c when use_theta."""
-    P = _dim(pi, D_P_)
-    kind0 = _iseg(pi, IS_PKIND)
-    coef0 = _fseg(pi, FS_PCOEF)
-    toff0 = _iseg(pi, IS_PTOFF)
-    tt0 = _fseg(pi, FS_PTAB_T)
-    tv0 = _fseg(pi, FS_PTAB_V)
+    P = packed_dim(pi, D_P_)
+    kind0 = int_segment(pi, IS_PKIND)
+    coef0 = float_segment(pi, FS_PCOEF)
+    toff0 = int_segment(pi, IS_PTOFF)
+    tt0 = float_segment(pi, FS_PTAB_T)
+    tv0 = float_segment(pi, FS_PTAB_V)
     for k in range(P):
         kind = pi[kind0 + k]
         if kind == 0 or kind == 3:
@@ -102,9 +102,9 @@ def param_values_at(t, pi, pf, th, tho, use_theta, pv, pvo):
 @_hot_inline
 def substitute_theta(pi, th, tho, pv, pvo):
     """pv[pvo + k] = th[tho + c] for each action column c that estimates parameter k."""
-    U = _dim(pi, D_U)
-    ck0 = _iseg(pi, IS_COLKIND)
-    cr0 = _iseg(pi, IS_COLREF)
+    U = packed_dim(pi, D_U)
+    ck0 = int_segment(pi, IS_COLKIND)
+    cr0 = int_segment(pi, IS_COLREF)
     for c in range(U):
         if pi[ck0 + c] == 0:
             pv[pvo + pi[cr0 + c]] = th[tho + c]
@@ -122,13 +122,13 @@ def term_segments(pi):
     """Offsets of the discrete terms' segments in `pi` and `pf`: (delay param index, numeric
     delay, entry offsets, entry column, entry is B, entry param index, entry coefficient)."""
     return (
-        _iseg(pi, IS_TDIDX),
-        _fseg(pi, FS_TDVAL),
-        _iseg(pi, IS_EOFF),
-        _iseg(pi, IS_ECOL),
-        _iseg(pi, IS_EISB),
-        _iseg(pi, IS_EIDX),
-        _fseg(pi, FS_EC),
+        int_segment(pi, IS_TDIDX),
+        float_segment(pi, FS_TDVAL),
+        int_segment(pi, IS_EOFF),
+        int_segment(pi, IS_ECOL),
+        int_segment(pi, IS_EISB),
+        int_segment(pi, IS_EIDX),
+        float_segment(pi, FS_EC),
     )
 
 
@@ -136,16 +136,16 @@ def term_segments(pi):
 def forcing_factor(t, pi, pf):
     """sin(omega t + phase): W(t) = amplitude * this (Remark 1); call when the scenario has a
     forcing."""
-    fw0 = _fseg(pi, FS_FW)
+    fw0 = float_segment(pi, FS_FW)
     return math.sin(pf[fw0] * t + pf[fw0 + 1])
 
 
 @_hot_inline
 def add_forcing(t, pi, pf, f, fo):
     """f[fo:fo+n] += W(t), the known forcing (Remark 1), when the scenario has one."""
-    if _dim(pi, D_FORC) == 1:
-        n = _dim(pi, D_N)
-        fa0 = _fseg(pi, FS_FAMP)
+    if packed_dim(pi, D_FORC) == 1:
+        n = packed_dim(pi, D_N)
+        fa0 = float_segment(pi, FS_FAMP)
         sw = forcing_factor(t, pi, pf)
         for j in range(n):
             f[fo + j] += pf[fa0 + j] * sw
@@ -183,11 +183,11 @@ def plant_rhs(
     pv[pvo:] are the parameter values at t (from `param_values_at`, theta substituted when
     use_theta); srefs[sro:] the midpoint delayed time of each (term, row), deciding sides at
     discontinuities; work[wo:] scratch of `rhs_scratch` floats."""
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    T = _dim(pi, D_T)
-    Q = _dim(pi, D_Q)
-    U = _dim(pi, D_U)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    T = packed_dim(pi, D_T)
+    Q = packed_dim(pi, D_Q)
+    U = packed_dim(pi, D_U)
     for j in range(n):
         f[fo + j] = 0.0
     if want_jac:
@@ -197,7 +197,7 @@ def plant_rhs(
     xd = wo  # x(t - d) at work[xd:xd+n], x'(t - d) at work[xd+n:xd+2n]
     ud = wo + 2 * n  # u(t - d), u'(t - d)
     tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
-    p2c0 = _iseg(pi, IS_P2COL)
+    p2c0 = int_segment(pi, IS_P2COL)
     for j in range(n):
         acc = f[fo + j]  # kept in a register: f, pv and work may be one array
         for term in range(T):
@@ -289,23 +289,23 @@ def _affine_apply(work, fo, A, ao, n, xo, out):
 def _kernels_rhs(
     t, hist, i, k, sig, so, pi, pf, pv, pvo, th, tho, use_theta, f, fo, jac, want_jac, work, wo
 ):
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    Q = _dim(pi, D_Q)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    Q = packed_dim(pi, D_Q)
     w = n + p
-    lo0 = _fseg(pi, FS_KLO)
-    hi0 = _fseg(pi, FS_KHI)
-    kwoff0 = _iseg(pi, IS_KWOFF)
-    kxi0 = _fseg(pi, FS_KW_XI)
-    kv0 = _fseg(pi, FS_KW_V)
-    kgrid0 = _iseg(pi, IS_KGRID)
-    kth0 = _iseg(pi, IS_KTHETA)
-    koff0 = _iseg(pi, IS_KOFF)
-    kcol0 = _iseg(pi, IS_KCOL)
-    kisb0 = _iseg(pi, IS_KISB)
-    kidx0 = _iseg(pi, IS_KIDX)
-    kc0 = _fseg(pi, FS_KC)
-    p2c0 = _iseg(pi, IS_P2COL)
+    lo0 = float_segment(pi, FS_KLO)
+    hi0 = float_segment(pi, FS_KHI)
+    kwoff0 = int_segment(pi, IS_KWOFF)
+    kxi0 = float_segment(pi, FS_KW_XI)
+    kv0 = float_segment(pi, FS_KW_V)
+    kgrid0 = int_segment(pi, IS_KGRID)
+    kth0 = int_segment(pi, IS_KTHETA)
+    koff0 = int_segment(pi, IS_KOFF)
+    kcol0 = int_segment(pi, IS_KCOL)
+    kisb0 = int_segment(pi, IS_KISB)
+    kidx0 = int_segment(pi, IS_KIDX)
+    kc0 = float_segment(pi, FS_KC)
+    p2c0 = int_segment(pi, IS_P2COL)
     y_int = wo  # int w(xi) y(t - xi) dxi, y = (x, u): w floats
     pa = wo + w  # P0 then P1 (x then u) at the piece's left breakpoint: 2w floats
     pb = wo + 3 * w  # ... at its right breakpoint
@@ -376,10 +376,10 @@ def _kernels_rhs(
 @_hot_inline
 def step_s_refs(t_mid, pi, pf, pv, pvo, srefs, sro):
     """srefs[sro + term*n + j] = t_mid - delay_j(t_mid): a step's midpoint delayed times."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    tdval0 = _fseg(pi, FS_TDVAL)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
+    tdidx0 = int_segment(pi, IS_TDIDX)
+    tdval0 = float_segment(pi, FS_TDVAL)
     for r in range(T * n):
         didx = pi[tdidx0 + r]
         d = pv[pvo + didx] if didx >= 0 else pf[tdval0 + r]
@@ -389,14 +389,14 @@ def step_s_refs(t_mid, pi, pf, pv, pvo, srefs, sro):
 @_hot
 def _needs_two_sided(t, pi, pf, pv, pvo, sig, so):
     """Whether some delayed value may jump at time t (then x'(t-) != x'(t+))."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    p = _dim(pi, D_P)
-    KS = _dim(pi, D_KS)
-    KJ = _dim(pi, D_KJ)
-    tol = pf[_fseg(pi, FS_SCAL) + 1]
-    tdidx0 = _iseg(pi, IS_TDIDX)
-    tdval0 = _fseg(pi, FS_TDVAL)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
+    p = packed_dim(pi, D_P)
+    KS = packed_dim(pi, D_KS)
+    KJ = packed_dim(pi, D_KJ)
+    tol = pf[float_segment(pi, FS_SCAL) + 1]
+    tdidx0 = int_segment(pi, IS_TDIDX)
+    tdval0 = float_segment(pi, FS_TDVAL)
     jt0 = so + p + 3 * p * KS
     for r in range(T * n):
         didx = pi[tdidx0 + r]

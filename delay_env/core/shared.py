@@ -34,10 +34,10 @@ from .layout import (
     IS_ECOL,
     IS_EISB,
     IS_EOFF,
-    _dim,
-    _fseg,
-    _iseg,
     _slot_offsets,
+    float_segment,
+    int_segment,
+    packed_dim,
 )
 from .rhs import _kernels_rhs, forcing_factor, term_segments
 
@@ -55,13 +55,13 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
     x(s) is found (the stage state, the initial function, k = 0's extrapolation or a Hermite
     interval and its weights, as in `history_value_at`), the entries' values, A0 and the
     forcing factor sin(omega t + phase). G[pvo:] holds pv at t, G[sro:] the srefs."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
-    M = _dim(pi, D_M)
-    sc = _fseg(pi, FS_SCAL)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
+    M = packed_dim(pi, D_M)
+    sc = float_segment(pi, FS_SCAL)
     dt, tol = pf[sc], pf[sc + 1]
     (s_o, sx_o, w_o, past_o, val_o, a0_o, sw_o, mode_o, a_o, b_o, hasb_o, xval_o, xent_o) = (
-        _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+        _slot_offsets(n, max(T * n, 1), max(packed_dim(pi, D_E), 1), go, gio)
     )
     tdidx0, tdval0, eoff0, ecol0, eisb0, eidx0, ec0 = term_segments(pi)
     for c in range(n * n):
@@ -120,7 +120,7 @@ def _shared_lookups(t, k, pi, pf, G, pvo, sro, go, GI, gio):
                     G[xval_o + count] = G[val_o + e]
                     count += 1
     GI[xent_o] = count
-    if _dim(pi, D_FORC) == 1:
+    if packed_dim(pi, D_FORC) == 1:
         G[sw_o] = forcing_factor(t, pi, pf)
 
 
@@ -144,19 +144,19 @@ def _shared_delayed(hist, i, col, mode, a, b, h00, h10, h01, h11, G, past, sx):
 @_hot_inline
 def _rhs_constants(pi, go, gio):
     """What `_env_rhs` reads of the scenario and of the slot go, gio, read once per phase."""
-    n = _dim(pi, D_N)
-    T = _dim(pi, D_T)
+    n = packed_dim(pi, D_N)
+    T = packed_dim(pi, D_T)
     return (
         n,
-        _dim(pi, D_P),
+        packed_dim(pi, D_P),
         T,
-        _dim(pi, D_Q) > 0,
-        _dim(pi, D_FORC) == 1,
-        _fseg(pi, FS_FAMP),
-        _iseg(pi, IS_EOFF),
-        _iseg(pi, IS_ECOL),
-        _iseg(pi, IS_EISB),
-    ) + _slot_offsets(n, max(T * n, 1), max(_dim(pi, D_E), 1), go, gio)
+        packed_dim(pi, D_Q) > 0,
+        packed_dim(pi, D_FORC) == 1,
+        float_segment(pi, FS_FAMP),
+        int_segment(pi, IS_EOFF),
+        int_segment(pi, IS_ECOL),
+        int_segment(pi, IS_EISB),
+    ) + _slot_offsets(n, max(T * n, 1), max(packed_dim(pi, D_E), 1), go, gio)
 
 
 @_hot_inline

@@ -26,11 +26,11 @@ from .layout import (
     H_XDL,
     H_XDR,
     MAX_GROUPS,
-    _dim,
-    _fseg,
     _row_layout,
     _shared_layout,
+    float_segment,
     output_columns,
+    packed_dim,
     shared_sizes,
 )
 from .observe import _checked_output, _observe, _observe_constants, truth_values
@@ -43,14 +43,14 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
 
     Returns the (N, width) output rows; rows of other sub-envs are NaN."""
     N = mask.shape[0]
-    n = _dim(pi, D_N)
-    p = _dim(pi, D_P)
-    U = _dim(pi, D_U)
-    T = _dim(pi, D_T)
-    P = _dim(pi, D_P_)
+    n = packed_dim(pi, D_N)
+    p = packed_dim(pi, D_P)
+    U = packed_dim(pi, D_U)
+    T = packed_dim(pi, D_T)
+    P = packed_dim(pi, D_P_)
     out = np.full((N, output_columns(pi)), np.nan)
-    dt = pf[_fseg(pi, FS_SCAL)]
-    x0_0 = _fseg(pi, FS_X0)
+    dt = pf[float_segment(pi, FS_SCAL)]
+    x0_0 = float_segment(pi, FS_X0)
     pvo, sro, _, _, xso, _, _, _, fo, uo, _, rhso = _row_layout(n, p, P, T)
     theta = np.zeros(max(U, 1))
     jac0 = np.empty((1, 1))
@@ -99,7 +99,7 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
         # k = 0 lookups extrapolate with x'(0+); store it before evaluating anything else
         history_push_at(hist, i, 0, work, xso, work, fo, work, fo, pi, pf)
         truth_values(pi, pf, work, pvo, work, rhso)
-        forcing = forcing_factor(0.0, pi, pf) if _dim(pi, D_FORC) == 1 else 0.0
+        forcing = forcing_factor(0.0, pi, pf) if packed_dim(pi, D_FORC) == 1 else 0.0
         _observe(
             i,
             0,

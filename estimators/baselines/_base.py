@@ -37,7 +37,7 @@ def push_observation(hist, kstep, i, x, xd, pi, pf):
     k = kstep[i] + 1
     kstep[i] = k
     core.history_push(hist, i, k, x, xd, xd, pi, pf)
-    return k, k * pf[core._fseg(pi, core.FS_SCAL)]
+    return k, k * pf[core.float_segment(pi, core.FS_SCAL)]
 
 
 def check_positive(

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from delay_env import core
-from delay_env.core import D_P_, _dim, residual_and_jacobian
+from delay_env.core import D_P_, packed_dim, residual_and_jacobian
 from delay_env.jit import kernel
 
 from ._base import push_observation
@@ -297,8 +297,8 @@ def identifier_update(
     sum). dx_out : (N, n) gets Delta x = x - x_hat."""
     N, n = x.shape
     U = theta.shape[1]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     zeros = np.zeros(n)
     f = np.empty(n)
     J = np.empty((n, U))

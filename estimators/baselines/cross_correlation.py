@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from delay_env import core
-from delay_env.core import D_P_, _dim, input_value, residual_and_jacobian
+from delay_env.core import D_P_, input_value, packed_dim, residual_and_jacobian
 from delay_env.jit import kernel
 
 from ..base import register
@@ -59,8 +59,8 @@ def correlation_update(
     p = Bpinv.shape[0]
     L = uring.shape[1]
     G = S_lag.shape[1]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, 1))
     uh = np.empty(p)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from delay_env import core
-from delay_env.core import D_P_, _dim, input_value, residual_and_jacobian
+from delay_env.core import D_P_, input_value, packed_dim, residual_and_jacobian
 from delay_env.jit import kernel
 
 from ..base import NotApplicable, register
@@ -59,8 +59,8 @@ def gradient_update(
     err_out : (N,) gets |v(t) - u(t - h_hat)|."""
     N, n = x.shape
     p = Bpinv.shape[0]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, 1))
     u = np.empty(p)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from delay_env import core
-from delay_env.core import D_P_, _dim, residual_and_jacobian
+from delay_env.core import D_P_, packed_dim, residual_and_jacobian
 from delay_env.jit import kernel
 
 from ..base import register
@@ -46,9 +46,9 @@ def push_all(x, xd, hist, kstep, pi, pf):
 def window_targets(hist, i, ks, q, measured, pi, pf, out):
     """x'(t_k) at the samples ks (K,): the stored measurement, or, without one, the centred
     least-squares slope of x over [t_k - q dt, t_k + q dt] (Savitzky-Golay, first derivative)."""
-    M = _dim(pi, core.D_M)
+    M = packed_dim(pi, core.D_M)
     n = hist.shape[3]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
     norm = 0.0
     for lag in range(1, q + 1):
         norm += 2.0 * lag * lag
@@ -70,8 +70,8 @@ def window_residuals(hist, i, sig, pi, pf, theta, ks, targets, r, Jr, work):
     """r (K n,) = Delta(t_k, theta) stacked over the samples, Jr (K n, U) = d r / d theta."""
     n = targets.shape[1]
     U = theta.shape[0]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, U))
     for a in range(ks.shape[0]):
@@ -100,8 +100,8 @@ def grid_search(
     U = theta0.shape[0]
     D = dcols.shape[0]
     L = lcols.shape[0]
-    dt = pf[core._fseg(pi, core.FS_SCAL)]
-    pv = np.empty(max(_dim(pi, D_P_), 1))
+    dt = pf[core.float_segment(pi, core.FS_SCAL)]
+    pv = np.empty(max(packed_dim(pi, D_P_), 1))
     delta = np.empty(n)
     jac = np.empty((n, U))
     theta = theta0.copy()
