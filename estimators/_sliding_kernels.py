@@ -568,7 +568,9 @@ def _law_buffers(n, U, n_params, samples, spacing):
     return scratch, stacked
 
 
-@_hot
+# inlined into the entry point: a separately compiled level would have LLVM optimise the whole
+# update once more in `sliding_mode_update` (`delay_env.core.steppers`: compile time)
+@_hot_inline
 def _update_sub_envs(
     x_obs,
     xd_obs,

@@ -453,7 +453,8 @@ def _group_observe(
             )
 
 
-@_hot
+# inlined into `_step_batch`, as it is into the entry points (steppers: compile time)
+@_hot_inline
 def _step_group(
     lo,
     hi,

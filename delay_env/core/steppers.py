@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from ..jit import kernel
-from .decorators import _hot, _jit
+from .decorators import _hot_inline, _jit
 from .group_step import _step_group
 from .history import history_push_at
 from .layout import (
@@ -121,7 +121,10 @@ def reset_envs(mask, hist, kstep, sigs, pi, pf, noise, work_all):
     return out
 
 
-@_hot
+# inlined into the entry points: numba links a separately compiled callee's code into each caller
+# and LLVM optimises it again there, so a compiled level between the entry point and the phases
+# cost that whole tree once more (two levels: 41 % of `step_envs`' compile)
+@_hot_inline
 def _step_batch(
     lo,
     hi,
