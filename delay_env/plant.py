@@ -158,6 +158,24 @@ class Plant:
             mask, self.hist, self.kstep, self.sigs, self.pi, self.pf, self.noise, self.work
         )
 
+    def step_arguments(self, theta: np.ndarray, mask: np.ndarray | None = None) -> tuple:
+        """The arguments of the core's step (`delay_env.core.step_envs`) for the estimates theta:
+        what its compiled signature is made of."""
+        mask = self._all if mask is None else mask
+        return (
+            mask,
+            theta,
+            self.hist,
+            self.kstep,
+            self.sigs,
+            self.pi,
+            self.pf,
+            self.noise,
+            self._method_code,
+            self.work,
+            *self._shared,
+        )
+
     def step(self, theta: np.ndarray, rngs=None, mask: np.ndarray | None = None) -> np.ndarray:
         """Advance the sub-envs of `mask` by dt holding the estimates theta (N, U).
 
@@ -173,19 +191,7 @@ class Plant:
                 saved = [(i, rngs[i].bit_generator.state, self.noise[i].copy()) for i in due]
                 for i in due:
                     self.noise[i] = rngs[i].standard_normal(self.noise.shape[1:])
-        out = self._step(
-            mask,
-            theta,
-            self.hist,
-            self.kstep,
-            self.sigs,
-            self.pi,
-            self.pf,
-            self.noise,
-            self._method_code,
-            self.work,
-            *self._shared,
-        )
+        out = self._step(*self.step_arguments(theta, mask))
         if saved is not None and (out[:, self.layout.code] > 0.0).any():
             for i, state, block_values in saved:
                 rngs[i].bit_generator.state = state
