@@ -29,6 +29,15 @@ print(json.dumps({{"code": code, "heavy": heavy, "out": out.getvalue(), "err": e
 """
 
 
+def _python(code: str, timeout: float = 600) -> str:
+    """What ``python -c code`` prints (it must succeed)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
 def _probe(*argv: str) -> dict:
     proc = subprocess.run(
         [sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, timeout=120
@@ -58,19 +67,12 @@ def test_help_list_and_bad_arguments_import_nothing_heavy(argv, code):
 
 
 def test_the_packages_import_nothing_heavy():
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            "import sys, delay_env, estimators, logging_tools, estimators.cli, logging_tools.cli; "
-            f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))",
-        ],
-        capture_output=True,
-        text=True,
+    out = _python(
+        "import sys, delay_env, estimators, logging_tools, estimators.cli, logging_tools.cli; "
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))",
         timeout=120,
     )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    assert out.strip() == "[]"
 
 
 def test_the_lazy_names_are_the_modules_names():
@@ -118,42 +120,26 @@ def test_the_scenario_catalogue_is_the_loader_s():
 @pytest.mark.parametrize("first, second", [("gymnasium", "delay_env"), ("delay_env", "gymnasium")])
 def test_gym_make_after_a_lazy_import(first, second):
     """The ids are registered whichever of gymnasium and delay_env is imported first."""
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            f"import {first}, {second}\n"
-            "import gymnasium as gym\n"
-            "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
-            "venv = gym.make_vec('delay_env/Example1-v0', num_envs=2)\n"
-            "print(type(env.unwrapped).__name__, type(venv).__name__)",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    out = _python(
+        f"import {first}, {second}\n"
+        "import gymnasium as gym\n"
+        "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
+        "venv = gym.make_vec('delay_env/Example1-v0', num_envs=2)\n"
+        "print(type(env.unwrapped).__name__, type(venv).__name__)"
     )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["DelayIdEnv", "DelayIdVectorEnv"]
+    assert out.split() == ["DelayIdEnv", "DelayIdVectorEnv"]
 
 
 def test_a_simulated_env_imports_no_file_reader_or_code_generator():
     """An env of a simulated linear scenario (make, reset, a step; single and vector) imports
     neither pandas (the recorded-data readers) nor sympy (the nonlinear code generator): each
     costs about a second before the first step."""
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            "import sys, numpy as np, gymnasium as gym, delay_env\n"
-            "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
-            "env.reset(seed=0); env.step(np.array([1.0]))\n"
-            "venv = gym.make_vec('delay_env/Example2-v0', num_envs=2)\n"
-            "venv.reset(seed=0); venv.step(np.tile([1.8, 2.7], (2, 1)))\n"
-            "print(sorted(m for m in ('sympy', 'pandas') if m in sys.modules))",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    out = _python(
+        "import sys, numpy as np, gymnasium as gym, delay_env\n"
+        "env = gym.make('delay_env/DelayID-v0', scenario='example1')\n"
+        "env.reset(seed=0); env.step(np.array([1.0]))\n"
+        "venv = gym.make_vec('delay_env/Example2-v0', num_envs=2)\n"
+        "venv.reset(seed=0); venv.step(np.tile([1.8, 2.7], (2, 1)))\n"
+        "print(sorted(m for m in ('sympy', 'pandas') if m in sys.modules))"
     )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    assert out.strip() == "[]"
