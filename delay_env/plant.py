@@ -265,6 +265,11 @@ class Trajectory:
     truth: np.ndarray
     lookup: HistoryLookup
 
+    def __setstate__(self, state: dict) -> None:
+        # unpickled in another process: the generated code's addresses are only valid where taken
+        self.__dict__.update(state)
+        core.refresh_nonlinear(self.lookup.pi, self.scenario)
+
     @property
     def signal(self) -> InputSignal:
         return self.lookup.signal

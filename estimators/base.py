@@ -218,6 +218,16 @@ class Estimator:
         """Parameter sets the generic checks run this estimator with."""
         yield {}
 
+    def __setstate__(self, state: dict) -> None:
+        # unpickled mid-episode (sent to another process): the packed model holds machine-code
+        # addresses of the generated right-hand side, valid only where they were taken
+        self.__dict__.update(state)
+        packed = state.get("_packed_scenario")
+        if packed is not None:
+            from delay_env import core
+
+            core.refresh_nonlinear(self._pi, packed)
+
     # -- episode -------------------------------------------------------------------------
     def reset(self, model, seed: int | None = None) -> np.ndarray:
         """Start an episode: `model` is one env's ``info["model"]`` or a list (or object

@@ -102,6 +102,7 @@ class BaselineEstimator(Estimator):
             history_cause(sc),
         )
         self._pi, self._pf = core.pack_plant(sc, **capacity._asdict(), history=M, past_points=W)
+        self._packed_scenario = sc  # what `Estimator.__setstate__` refreshes the addresses from
         self._M = core.ring_length(self._pi)
         self._hist = np.zeros((core.history_rows(self._pi), N, 5, n))
         fill_recorded_pasts(self._hist, models, self._pi, self._pf)

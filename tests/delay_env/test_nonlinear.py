@@ -305,3 +305,24 @@ def test_an_env_pickled_in_one_process_steps_in_another(tmp_path):
     second = run_python(load)
     assert second.returncode == 0, second.stderr
     assert second.stdout == first.stdout
+
+
+def test_a_trajectory_pickled_in_one_process_evaluates_in_another(tmp_path):
+    """A trajectory's f and d f / d theta call the generated code through its packed plant."""
+    dump = tmp_path / "trajectory.pkl"
+    make = (
+        "import pickle, delay_env\n"
+        "tr = delay_env.simulate(delay_env.load_scenario('mackey_glass'), seed=1, duration=2.0)\n"
+        f"pickle.dump(tr, open({str(dump)!r}, 'wb'))\n"
+        "f, jac = tr.rhs([0.9], [500, 1500]); print(repr(f.tolist()), repr(jac.tolist()))\n"
+    )
+    load = (
+        "import pickle, delay_env\n"
+        f"tr = pickle.load(open({str(dump)!r}, 'rb'))\n"
+        "f, jac = tr.rhs([0.9], [500, 1500]); print(repr(f.tolist()), repr(jac.tolist()))\n"
+    )
+    first = run_python(make)
+    assert first.returncode == 0, first.stderr
+    second = run_python(load)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout == first.stdout

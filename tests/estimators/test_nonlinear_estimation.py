@@ -75,3 +75,36 @@ def test_algorithm_a_fits_independent_nonlinear_data(recorded, name, noise, tole
     error = np.abs(result.estimate - truth)
     assert (error < tolerance).all(), (result.unknowns, result.estimate, truth)
     assert result.t_converged is not None
+
+
+@pytest.mark.parametrize("name", ["algorithm_a", "least_squares"])
+def test_an_estimator_pickled_mid_episode_goes_on_in_another_process(tmp_path, name):
+    """The estimator's packed model holds machine-code addresses of the generated right-hand
+    side, valid only in the process that took them: unpickling must refresh them (else the next
+    update calls a stale address)."""
+    import subprocess
+    import sys
+
+    dump = tmp_path / "episode.pkl"
+    make = (
+        "import pickle, numpy as np, gymnasium as gym, delay_env, estimators\n"
+        "env = gym.make('delay_env/DelayID-v0', scenario='hutchinson').unwrapped\n"
+        "obs, info = env.reset(seed=2)\n"
+        f"est = estimators.make({name!r}); a = est.reset(info['model'])\n"
+        "for _ in range(300):\n"
+        "    obs, *_ = env.step(a); a = est(obs)\n"
+        f"pickle.dump((env, est, a), open({str(dump)!r}, 'wb'))\n"
+        "obs, *_ = env.step(a); print(repr(est(obs).tolist()))\n"
+    )
+    load = (
+        "import pickle, delay_env, estimators\n"
+        f"env, est, a = pickle.load(open({str(dump)!r}, 'rb'))\n"
+        "obs, *_ = env.step(a); print(repr(est(obs).tolist()))\n"
+    )
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+        for code in (make, load)
+    ]
+    for run in runs:
+        assert run.returncode == 0, run.stderr[-2000:]
+    assert runs[1].stdout == runs[0].stdout
