@@ -29,7 +29,7 @@ from .layout import (
     int_segment,
     packed_dim,
 )
-from .nonlinear import has_nonlinear, nonlinear_add
+from .nonlinear import has_nonlinear, nonlinear_apply, nonlinear_lookups
 from .observe import _observe, _observe_constants, truth_values
 from .residual import _observe_residual, _residual_constants, _residual_entries
 from .rhs import _affine_apply, _needs_two_sided, param_values_at, plant_rhs, step_s_refs
@@ -84,16 +84,17 @@ def _group_offsets(pi, pf, k):
 
 
 @_hot_inline
-def _stage(ctx, t, a0, fo, xso, out, nonlinear):
+def _stage(ctx, t, a0, fo, xso, out, nonlinear, lookup):
     """work[out:out+n] = f(t, xs) at the stage state xs = work[xso:xso+n] of a sub-env: the
     affine linear part F + A0 xs (F at work[fo:], A0 at G[a0:]) and, when `nonlinear`, the
-    generated part (23) at the true parameter values G[pvo:]. ctx: `_sub_env_context`."""
+    generated part (23) at the true parameter values G[pvo:], its delayed values looked up at t
+    when `lookup` (else those of the stage before, at the same t). ctx: `_sub_env_context`."""
     i, k, n, hist, sigs, sw, pi, pf, G, pvo, work, wo, jac0 = ctx
     _affine_apply(work, fo, G, a0, n, xso, out)
     if nonlinear:
-        nonlinear_add(
-            t, work, xso, hist, i, k, sigs, i * sw, pi, pf, G, pvo, work, out, jac0, False, work, wo
-        )
+        if lookup:
+            nonlinear_lookups(t, hist, i, k, sigs, i * sw, pi, pf, G, pvo, False, work, wo)
+        nonlinear_apply(t, work, xso, pi, G, pvo, work, out, jac0, False, work, wo)
 
 
 @_hot_inline
@@ -120,10 +121,10 @@ def _midpoint_sub_env(
         ctx = (i, k, n, hist, sigs, sw, pi, pf, G, pvo, work, base + wr, jac0)
         for comp in range(n):
             work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + comp]
-        _stage(ctx, t, a0_mid, fo, xso, k1 + n, nonlinear)
+        _stage(ctx, t, a0_mid, fo, xso, k1 + n, nonlinear, True)
         for comp in range(n):
             work[xso + comp] = hist[bk, i, H_X, comp] + 0.5 * dt * work[k1 + n + comp]
-        _stage(ctx, t, a0_mid, fo, xso, k1 + 2 * n, nonlinear)
+        _stage(ctx, t, a0_mid, fo, xso, k1 + 2 * n, nonlinear, False)  # k2's lookups
 
 
 @_hot
@@ -197,7 +198,7 @@ def _end_sub_env(i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G
     if method == 0:
         for comp in range(n):
             work[xso + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + 2 * n + comp]
-        _stage(ctx, t, a0_end, fo, xso, k1 + 3 * n, nonlinear)
+        _stage(ctx, t, a0_end, fo, xso, k1 + 3 * n, nonlinear, True)
         for comp in range(n):
             work[x1 + comp] = hist[bk, i, H_X, comp] + dt * _SIXTH * (
                 work[k1 + comp]
@@ -208,7 +209,8 @@ def _end_sub_env(i, k, c, ec, hist, sigs, sw, pi, pf, method, work, row, jac0, G
     else:
         for comp in range(n):
             work[x1 + comp] = hist[bk, i, H_X, comp] + dt * work[k1 + comp]
-    _stage(ctx, t, a0_end, fo, x1, base + dxlr, nonlinear)
+    # x'(t_k+1-) at x_k+1: RK4's k4 looked up the same delayed values
+    _stage(ctx, t, a0_end, fo, x1, base + dxlr, nonlinear, method != 0)
 
 
 @_hot

@@ -110,44 +110,64 @@ def has_nonlinear(pi):
 
 
 def nonlinear_scratch(states: int, inputs: int, lookups: int, params: int) -> int:
-    """Floats of scratch `nonlinear_add` needs: y and y' (L each), d f / d p (n P) and one
-    lookup's x(s), x'(s) or u(s), u'(s)."""
-    return 2 * lookups + states * params + 2 * max(states, inputs, 1)
+    """Floats of scratch `nonlinear_add` needs: y, y' and the delays (L each), d f / d p (n P)
+    and one lookup's x(s), x'(s) or u(s), u'(s)."""
+    return 3 * lookups + states * params + 2 * max(states, inputs, 1)
+
+
+@_hot_inline
+def _scratch_offsets(pi, wo):
+    """Where y, y', the delays d, d f / d p and a lookup's values start in the scratch."""
+    nl = int_segment(pi, IS_NL)
+    L = pi[nl + NL_L]
+    yo = wo + pi[nl + NL_SCRATCH]
+    ydo = yo + L
+    do = ydo + L
+    gjo = do + L
+    return nl, L, yo, ydo, do, gjo, gjo + packed_dim(pi, D_N) * pi[nl + NL_P]
 
 
 @_hot
-def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, want_jac, work, wo):
-    """f[fo:fo+n] += the generated f(t, x, y, p) at the stage state xs[xo:xo+n], p = pv[pvo:]
-    (theta substituted by the caller); jac (n, U) += its d f / d theta when want_jac.
+def nonlinear_lookups(t, hist, i, k, sig, so, pi, pf, pv, pvo, want_jac, work, wo):
+    """The delayed values y_l = z_l(t - d_l) of the generated part at time t, their derivatives
+    (when `want_jac`) and delays, into the scratch work[wo:] (`nonlinear_scratch` floats from
+    its NL_SCRATCH offset); p = pv[pvo:]. They depend on t, the history and the input alone, not
+    on the stage state, so RK4's stages at one time share them (`nonlinear_apply`).
 
     Sub-env i's history ends at grid point k (t in [k dt, (k + 1) dt]); a delayed value takes
     the side of s + (k + 1/2) dt - t at a discontinuity, the step's midpoint delayed time for a
-    constant delay, as the linear terms' s_ref. work[wo:] is the right-hand side's scratch
-    (`rhs_scratch`); this uses `nonlinear_scratch` floats from its NL_SCRATCH offset."""
+    constant delay, as the linear terms' s_ref."""
     n = packed_dim(pi, D_N)
     p = packed_dim(pi, D_P)
-    nl = int_segment(pi, IS_NL)
-    L = pi[nl + NL_L]
-    P = pi[nl + NL_P]
-    dt = pf[float_segment(pi, FS_SCAL)]
-    shift = (k + 0.5) * dt - t
-    yo = wo + pi[nl + NL_SCRATCH]
-    ydo = yo + L
-    gjo = ydo + L
-    tmp = gjo + n * P
+    nl, L, yo, ydo, do, _, tmp = _scratch_offsets(pi, wo)
+    shift = (k + 0.5) * pf[float_segment(pi, FS_SCAL)] - t
     addr_delay = pi[nl + NL_ADDR_DELAY]
     for lk in range(L):
         d = _call_delay(addr_delay, lk, t, _ptr(pv, pvo))
         s = t - d
         comp = pi[nl + NL_LOOKUPS + L + lk]
+        work[do + lk] = d
         if pi[nl + NL_LOOKUPS + lk] == 0:
             history_value_at(hist, i, k, s, s + shift, pi, pf, work, tmp, want_jac)
-            work[yo + lk] = xs[xo + comp] if d <= 0.0 else work[tmp + comp]
+            work[yo + lk] = work[tmp + comp]  # d <= 0: the stage state's, in `nonlinear_apply`
             work[ydo + lk] = work[tmp + n + comp] if want_jac else 0.0
         else:
             input_value_at(sig, so, s, s + shift, pi, pf, work, tmp, want_jac)
             work[yo + lk] = work[tmp + comp]
             work[ydo + lk] = work[tmp + p + comp] if want_jac else 0.0
+
+
+@_hot
+def nonlinear_apply(t, xs, xo, pi, pv, pvo, f, fo, jac, want_jac, work, wo):
+    """f[fo:fo+n] += the generated f(t, x, y, p) (23) at the stage state x = xs[xo:xo+n], the
+    delayed values y of `nonlinear_lookups` at t (a state's delayed value with a delay <= 0 is
+    the stage state's own); jac (n, U) += its d f / d theta when `want_jac` (the lookups then
+    made with it)."""
+    n = packed_dim(pi, D_N)
+    nl, L, yo, ydo, do, gjo, _ = _scratch_offsets(pi, wo)
+    for lk in range(L):
+        if pi[nl + NL_LOOKUPS + lk] == 0 and work[do + lk] <= 0.0:
+            work[yo + lk] = xs[xo + pi[nl + NL_LOOKUPS + L + lk]]
     _call_rhs(
         pi[nl + NL_ADDR_RHS],
         t,
@@ -161,6 +181,7 @@ def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, w
     )
     if want_jac:
         U = packed_dim(pi, D_U)
+        P = pi[nl + NL_P]
         p2c0 = int_segment(pi, IS_P2COL)
         for kp in range(P):
             c = pi[p2c0 + kp]
@@ -168,6 +189,15 @@ def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, w
                 continue
             for j in range(n):
                 jac[j, c] += work[gjo + j * P + kp]
+
+
+@_hot
+def nonlinear_add(t, xs, xo, hist, i, k, sig, so, pi, pf, pv, pvo, f, fo, jac, want_jac, work, wo):
+    """`nonlinear_lookups` at t, then `nonlinear_apply` at the stage state xs[xo:xo+n]: f += the
+    generated part, jac += its d f / d theta when `want_jac`. work[wo:] is the right-hand side's
+    scratch (`rhs_scratch`)."""
+    nonlinear_lookups(t, hist, i, k, sig, so, pi, pf, pv, pvo, want_jac, work, wo)
+    nonlinear_apply(t, xs, xo, pi, pv, pvo, f, fo, jac, want_jac, work, wo)
 
 
 @_hot_inline
