@@ -83,7 +83,8 @@ def _unknown(draw, value: float, spread: float = 0.5) -> dict[str, float]:
 
 
 def _signed(draw, low: float, high: float) -> float:
-    """A value of magnitude in [low, high] (away from 0: relative differences stay defined)."""
+    """A value of magnitude in [low, high]: away from 0, where a plant may sit at rest (x = 0
+    for all t, which any right-hand side odd in x matches) and relative steps vanish."""
     return draw(st.sampled_from((-1.0, 1.0))) * draw(_floats(low, high))
 
 
@@ -173,7 +174,7 @@ def coupled_scenarios(draw) -> dict:
         "k": draw(_floats(0.5, 2.0)),
         "w": w,
     }
-    x0 = draw(_floats(-2.0, 2.0))
+    x0 = _signed(draw, 0.2, 2.0)  # x0 = 0 would start at the equilibrium x = 0
     x1 = params["d"] * math.tanh(x0) / params["k"]  # x1' = 0 on [0, h]: x1 is C^1
     unknown = {name: _unknown(draw, params[name]) for name in ("a", "c")}
     unknown.update({name: _unknown(draw, params[name], 0.2) for name in ("e", "h")})
@@ -309,12 +310,12 @@ def linear_scenarios(draw) -> dict:
     sines = 2
     signal = {
         "kind": "multisine",
-        "amplitude": [draw(_floats(-2.0, 2.0)) for _ in range(sines)],
+        "amplitude": [_signed(draw, 0.2, 2.0) for _ in range(sines)],
         "omega": [draw(_floats(0.3, 4.0)) for _ in range(sines)],
         "phase": [draw(_floats(0.0, 2 * math.pi)) for _ in range(sines)],
     }
     past = draw(_table_past(-1.0, 1.0))
-    initial = {"past": past, "x0": [draw(_floats(-1.0, 1.0))]}
+    initial = {"past": past, "x0": [_signed(draw, 0.2, 1.0)]}
     unknown = {name: _unknown(draw, params[name]) for name in ("a1", "b", "g", "h")}
     return _episode(
         "linear_template",
