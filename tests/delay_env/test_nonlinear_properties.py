@@ -60,11 +60,8 @@ LINEAR_TOLERANCE = 1e-12
 BREAKPOINT_DEPTH = 5
 #: ... and that the Jacobian's probes keep away from (x' and x'' may jump there)
 PROBE_DEPTH = 2
-#: no delayed time of a Jacobian probe lies within this of a jump of x' (differences straddle)
+#: no delayed time of a Jacobian probe lies within this of a jump of x' or x'
 PROBE_MARGIN = 5 * DT
-
-#: rhs(t, x, sol) of the reference solver
-ReferenceRhs = Callable[[float, np.ndarray, Solution], np.ndarray]
 
 
 def _floats(low: float, high: float) -> st.SearchStrategy[float]:
@@ -135,12 +132,16 @@ def mackey_glass_reference(d: dict, signal: InputSignal) -> Solution:
         # (23): x' = b x(t - tau) / (1 + x(t - tau)^m) - g x
         return p["b"] * y / (1.0 + y ** p["m"]) - p["g"] * x
 
-    corners = [c + k * p["tau"] for c in past_t[:-1] for k in range(1, 12)]
+    reached = [
+        c + k * p["tau"]
+        for c in past_t[:-1]
+        for k in range(1, math.ceil((DURATION - c) / p["tau"]) + 1)
+    ]
     return solve_method_of_steps(
         rhs,
         lambda s: np.array([np.interp(s, past_t, past_x)]),
         d["initial"]["x0"],
-        constant_delay_breakpoints([p["tau"]], DURATION, corners),
+        constant_delay_breakpoints([p["tau"]], DURATION, reached),
     )
 
 
@@ -398,8 +399,8 @@ def probe_steps(tr: Trajectory, lags: list[Callable[[float], float]], jumps) -> 
 
     Near a jump of x' the sensitivity to a delay, -x'(t - d), jumps too and differences in the
     delay straddle it; in a step that holds a jump of x'', the history's cubic has a third
-    derivative of about the jump / dt (5e3 measured), and the differences' truncation error
-    (eps^2 / 6 times that third derivative) reaches 1e-7."""
+    derivative of about the jump / dt (5e3 measured), and a plain central difference's
+    truncation error (eps^2 / 6 times that third derivative) reached 1e-7."""
     steps = np.arange(13, tr.t.size, 97)
     keep = [
         k
@@ -448,7 +449,7 @@ def test_the_env_matches_the_method_of_steps(name):
     scenarios', `test_nonlinear_accuracy.py`), the reference's own about the same; fast
     Mackey-Glass plants (m near 10) and the coupled plant's O(dt^3) steps over its off-grid
     breaking points (module docstring) add some. Measured over 80, 80 and 30 examples:
-    median 3e-13, at most 2.4e-10 (Mackey-Glass), 2e-12 (saturation, coupled). An off-grid
+    median 3e-13 to 8e-13, at most 1.4e-10 (Mackey-Glass), 2e-12 (saturation, coupled). An off-grid
     kink (2e-8), a past with a slope of 500 (4e-9) or a wrong sign fails.
     """
     template = TEMPLATES[name]
@@ -528,9 +529,9 @@ def test_linear_rhs_equals_the_terms():
     d f / d theta at 20 steps at the truth, 1.1 truth and the guess within 1e-12 and 1e-11.
 
     Tolerance: both integrate the same equations with the same steps and the same history
-    lookups, so they differ only by the order of floating-point operations (measured about
-    1e-15); the delays are drawn off the grid too, where the sides of the interpolation
-    matter."""
+    lookups, so they differ only by the order of floating-point operations (measured over
+    60 examples: x within 2e-16, d f / d theta within 2e-14); the delays are drawn off the
+    grid too, where the sides of the interpolation matter."""
     before, keys = set(compiled_rhs._COMPILED), set()
 
     @settings(max_examples=TEMPLATES["linear"].examples, deadline=None)
