@@ -280,6 +280,16 @@ def test_nonlinear_scenario_passes_gymnasiums_env_checker():
         check_env(gym.make("delay_env/DelayID-v0", scenario="saturation").unwrapped)
 
 
+def assert_same_output_in_a_second_process(make: str, load: str) -> None:
+    """``make`` pickles something and goes on with it; ``load``, run in another process,
+    unpickles it and goes on the same way: both print the same."""
+    first = run_python(make)
+    assert first.returncode == 0, first.stderr
+    second = run_python(load)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout == first.stdout
+
+
 def test_an_env_pickled_in_one_process_steps_in_another(tmp_path):
     """The packed plant holds machine-code addresses: unpickling must refresh them."""
     dump = tmp_path / "env.pkl"
@@ -300,11 +310,7 @@ def test_an_env_pickled_in_one_process_steps_in_another(tmp_path):
         "obs = env.step(np.array([1.0, 2.0]))[0]\n"
         "print(repr(float(obs['x'][0])))\n"
     )
-    first = run_python(make)
-    assert first.returncode == 0, first.stderr
-    second = run_python(load)
-    assert second.returncode == 0, second.stderr
-    assert second.stdout == first.stdout
+    assert_same_output_in_a_second_process(make, load)
 
 
 def test_a_trajectory_pickled_in_one_process_evaluates_in_another(tmp_path):
@@ -321,8 +327,4 @@ def test_a_trajectory_pickled_in_one_process_evaluates_in_another(tmp_path):
         f"tr = pickle.load(open({str(dump)!r}, 'rb'))\n"
         "f, jac = tr.rhs([0.9], [500, 1500]); print(repr(f.tolist()), repr(jac.tolist()))\n"
     )
-    first = run_python(make)
-    assert first.returncode == 0, first.stderr
-    second = run_python(load)
-    assert second.returncode == 0, second.stderr
-    assert second.stdout == first.stdout
+    assert_same_output_in_a_second_process(make, load)
