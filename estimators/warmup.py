@@ -79,6 +79,12 @@ def ensure_compiled(stream: TextIO | None = None) -> float | None:
 
 def _compile() -> None:
     """One step of Example 1 through the env and Algorithm A: every kernel a run calls."""
+    _example1_with_algorithm_a(step=True)
+
+
+def _example1_with_algorithm_a(step: bool) -> None:
+    """Example 1's env reset, Algorithm A reset and updated on the observation after one env
+    step (`step`) or on the reset's own."""
     from delay_env import DelayIdEnv
 
     from .base import make
@@ -87,7 +93,8 @@ def _compile() -> None:
     obs, info = env.reset(seed=0)
     est = make("algorithm_a")
     estimate = est.reset(info["model"])
-    obs, *_ = env.step(estimate)
+    if step:
+        obs, *_ = env.step(estimate)
     est(obs)
 
 
@@ -107,15 +114,7 @@ def _compile_step() -> None:
 
 def _compile_reset_and_update() -> None:
     """An env's reset and Algorithm A's update on the observation it returns."""
-    from delay_env import DelayIdEnv
-
-    from .base import make
-
-    env = DelayIdEnv("example1")
-    obs, info = env.reset(seed=0)
-    est = make("algorithm_a")
-    est.reset(info["model"])
-    est(obs)
+    _example1_with_algorithm_a(step=False)
 
 
 #: what the processes of `compile_in_parallel` compile, one job each (together: `_compile`)
