@@ -159,8 +159,9 @@ class Plant:
         )
 
     def step_arguments(self, theta: np.ndarray, mask: np.ndarray | None = None) -> tuple:
-        """The arguments of the core's step (`delay_env.core.step_envs`) for the estimates theta:
-        what its compiled signature is made of."""
+        """The arguments of the core's step (`delay_env.core.step_envs`) for the estimates theta
+        (N, U) and the sub-envs of `mask` (N,) bool (all by default): what its compiled
+        signature is made of."""
         mask = self._all if mask is None else mask
         return (
             mask,
